@@ -1,0 +1,521 @@
+"""One YAML file describes a flight: typed sections with defaults and validation.
+
+Every section is a dataclass; `load_config` checks every key (unknown keys, wrong
+types, out-of-range values) and reports all problems at once in a `ConfigError`
+whose lines name the key path, the value and what was expected.
+
+Components (controllers, safety, drivers) take their own section object; this
+module imports only yaml, the standard library and `neo_flight.errors`/`geometry`,
+so every package may import it without a cycle.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types as _pytypes
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from neo_flight.errors import ConfigError
+
+__all__ = [
+    "CameraConfig",
+    "ModelsConfig",
+    "VestConfig",
+    "EstimationConfig",
+    "RecalibrationConfig",
+    "FilterConfig",
+    "FollowConfig",
+    "ZonesConfig",
+    "CuesConfig",
+    "SupervisorConfig",
+    "SafetyConfig",
+    "LinkConfig",
+    "RecorderConfig",
+    "FlightConfig",
+    "load_config",
+    "config_from_mapping",
+    "config_to_mapping",
+    "default_config_path",
+    "validate_section",
+]
+
+
+def _rng(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, hi_open: bool = False,
+         choices: tuple | None = None, doc: str = "") -> dict:
+    return {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "choices": choices, "doc": doc}
+
+
+def F(default: Any = dataclasses.MISSING, *, factory: Any = None, **kw: Any) -> Any:
+    """A dataclass field with validation metadata (range, choices)."""
+    meta = _rng(**kw)
+    if factory is not None:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The drone's camera: source, size, field of view, mounting pitch."""
+
+    source: str = "0"  # device index, file, URL, image folder or "tello"
+    width: int = F(960, lo=1)
+    height: int = F(720, lo=1)
+    fov_deg: float = F(82.6, lo=1.0, hi=179.0, doc="Tello: 82.6 deg diagonal")
+    fov_axis: str = F("diagonal", choices=("diagonal", "horizontal", "vertical"))
+    #: Explicit intrinsics override the FoV when fx is given.
+    fx: float | None = F(None, lo=0.0, lo_open=True)
+    fy: float | None = F(None, lo=0.0, lo_open=True)
+    cx: float | None = None
+    cy: float | None = None
+    #: Camera pitch below the horizon, rad (positive down). The Tello's camera is level.
+    pitch_rad: float = F(0.0, lo=-math.pi / 2, hi=math.pi / 2)
+    fps: float = F(30.0, lo=0.0, lo_open=True)
+    read_timeout_s: float = F(1.0, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class ModelsConfig:
+    """Perception networks (never downloaded: paths to files the user brings)."""
+
+    detector: str | None = None
+    detector_layout: str = F("auto", choices=("auto", "yolov8", "yolox", "fastestdet"))
+    detector_input_size: int | None = F(None, lo=32)
+    detector_conf: float = F(0.25, lo=0.0, hi=1.0)
+    detector_iou: float = F(0.45, lo=0.0, hi=1.0)
+    depth: str | None = None
+    depth_kind: str = F("monodepth2", choices=("monodepth2", "midas"))
+    depth_min_m: float = F(0.1, lo=0.0, lo_open=True)
+    depth_max_m: float = F(100.0, lo=0.0, lo_open=True)
+    #: "vest" finds the VIP by their hazard vest's colour; "detector" uses a VIP class of the detector.
+    vip_detector: str = F("vest", choices=("vest", "detector"))
+    vip_class: str = "vip"
+    reid: str | None = None
+    reid_threshold: float = F(0.75, lo=-1.0, hi=1.0)
+    providers: list[str] = F(factory=lambda: ["CPUExecutionProvider"])
+    threads: int | None = F(None, lo=1)
+    #: Run perception in a worker thread (real time); lockstep runs it inline.
+    worker: bool = True
+
+
+@dataclass(frozen=True)
+class VestConfig:
+    """Colour thresholds for the hazard vest (OpenCV HSV: H 0-179, S and V 0-255)."""
+
+    #: List of [h_lo, s_lo, v_lo, h_hi, s_hi, v_hi] ranges; defaults: fluorescent yellow, orange.
+    hsv_ranges: list[list[int]] = F(factory=lambda: [[22, 110, 120, 42, 255, 255], [5, 140, 140, 20, 255, 255]])
+    min_area_px: int = F(60, lo=1)
+    min_fill: float = F(0.35, lo=0.0, hi=1.0)
+    aspect_min: float = F(0.5, lo=0.0, lo_open=True, doc="vest box height / width")
+    aspect_max: float = F(3.0, lo=0.0, lo_open=True)
+    morph_kernel_px: int = F(5, lo=1)
+    vest_height_m: float = F(0.63, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class RecalibrationConfig:
+    """Dynamic recalibration (paper Algorithm 1)."""
+
+    enabled: bool = True
+    window: int = F(5, lo=1)
+    window_s: float = F(5.0, lo=0.0, lo_open=True)
+    alpha: float = F(0.75, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    tau: float = F(0.30, lo=0.0, lo_open=True)
+    fps: float = F(30.0, lo=0.0, lo_open=True)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class EstimationConfig:
+    """Which estimators run, and their calibration (a calibration YAML overrides the numbers)."""
+
+    calibration_file: str | None = None
+    vip_methods: list[str] = F(factory=lambda: ["regression", "neo", "geometric"])
+    obstacle_methods: list[str] = F(factory=lambda: ["neo", "geometric"])
+    #: Regression d = a*w + b*h + c*A + intercept on the VIP (vest) box in frame pixels.
+    regression: dict[str, float] | None = None
+    regression_features: list[str] = F(factory=lambda: ["w", "h", "area"])
+    focal_px: float | None = F(None, lo=0.0, lo_open=True)
+    neo_m: float | None = None
+    neo_s: float | None = None
+    normalization: str = F(
+        "lt", choices=("center", "five_point_uniform", "five_point_center_weighted", "disc", "ring", "lt", "median", "mean")
+    )
+    percentile: float = F(10.0, lo=0.0, hi=100.0, lo_open=True)
+    stride: int = F(1, lo=1)
+    class_heights: dict[str, float] = F(factory=dict)
+    recalibration: RecalibrationConfig = F(factory=RecalibrationConfig)
+    blur_threshold: float = F(15.0, lo=0.0)
+    #: Relative jump in the VIP box's aspect (h/w) or height that marks the reference unreliable.
+    reference_jump: float = F(0.25, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """VIP distance Kalman filter."""
+
+    accel_psd: float = F(0.5, lo=0.0, lo_open=True, doc="white-acceleration spectral density, m^2/s^3")
+    variance_regression: float = F(0.01, lo=0.0, lo_open=True)
+    variance_neo: float = F(0.04, lo=0.0, lo_open=True)
+    variance_geometric: float = F(0.02, lo=0.0, lo_open=True)
+    gate_chi2: float = F(9.0, lo=0.0, lo_open=True, doc="1-dof chi-square gate (9 = 3 sigma)")
+    reinit_after: int = F(10, lo=1)
+    t_coast: float = F(0.5, lo=0.0, lo_open=True)
+    t_lost: float = F(3.0, lo=0.0, lo_open=True)
+    max_variance: float = F(1.0, lo=0.0, lo_open=True)
+    nearest_window_s: float = F(1.0, lo=0.0, lo_open=True)
+    initial_rate_variance: float = F(1.0, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class FollowConfig:
+    """Follow controller: distance band, FoV-constrained height, limits."""
+
+    d_min: float = F(2.0, lo=2.0, hi=4.0, doc="paper safety bound: >= 2 m")
+    d_max: float = F(4.0, lo=2.0, hi=4.0, doc="paper safety bound: <= 4 m")
+    d_target: float = F(3.0, lo=2.0, hi=4.0)
+    vip_height_m: float = F(1.7, lo=0.5, hi=2.5)
+    visible_fraction: float = F(2.0 / 3.0, lo=0.0, hi=1.0)
+    #: h' at d_min and d_max; None derives them from the FoV band (its midpoint, or 1.5 m flight height).
+    h_near: float | None = None
+    h_far: float | None = None
+    kp: float = F(0.8, lo=0.0)
+    ki: float = F(0.05, lo=0.0)
+    kd: float = F(0.2, lo=0.0)
+    integral_limit: float = F(1.0, lo=0.0)
+    feed_forward: float = F(1.0, lo=0.0, hi=1.5)
+    kp_alt: float = F(1.0, lo=0.0)
+    yaw_kp: float = F(1.5, lo=0.0)
+    max_speed: float = F(1.5, lo=0.0, lo_open=True)
+    max_accel: float = F(1.0, lo=0.0, lo_open=True)
+    max_vz: float = F(0.5, lo=0.0, lo_open=True)
+    max_yaw_rate: float = F(0.8, lo=0.0, lo_open=True)
+    backoff_speed: float = F(0.5, lo=0.0, hi=0.5, lo_open=True)
+    backoff_max_m: float = F(1.5, lo=0.0, hi=1.5, lo_open=True)
+    coast_grace_s: float = F(0.3, lo=0.0)
+
+
+@dataclass(frozen=True)
+class ZonesConfig:
+    """Obstacle bands around the VIP (paper §2)."""
+
+    imminent_m: float = F(1.5, lo=0.0, lo_open=True)
+    caution_m: float = F(5.5, lo=0.0, lo_open=True)
+    hysteresis_m: float = F(0.2, lo=0.0)
+    enter_k: int = F(2, lo=1)
+    enter_n: int = F(3, lo=1)
+    clear_m: int = F(5, lo=1)
+    corridor_width_m: float | None = F(None, lo=0.0, lo_open=True)
+    match_radius_m: float = F(1.0, lo=0.0, lo_open=True)
+    method: str = F("neo", choices=("neo", "geometric", "regression"))
+
+
+@dataclass(frozen=True)
+class CuesConfig:
+    """How hazards and state changes are told to the VIP."""
+
+    repeat_interval_s: float = F(4.0, lo=0.0)
+    min_gap_s: float = F(1.5, lo=0.0)
+    speech: bool = True
+    tone_fallback: bool = True
+    tone_dir: str | None = None
+    gcs_text: bool = True
+    voice: str = "en"
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Failsafes and interlocks."""
+
+    takeoff_altitude_m: float = F(1.5, lo=0.3, hi=10.0)
+    vip_lost_land_s: float = F(8.0, lo=0.0, lo_open=True)
+    acquire_timeout_s: float = F(20.0, lo=0.0, lo_open=True)
+    link_hold_s: float = F(1.5, lo=0.0, lo_open=True)
+    link_land_s: float = F(8.0, lo=0.0, lo_open=True)
+    battery_reserve_pct: float = F(20.0, lo=0.0, hi=100.0)
+    geofence_radius_m: float = F(100.0, lo=0.0, lo_open=True)
+    geofence_alt_m: float = F(10.0, lo=0.0, lo_open=True)
+    stop_endpoint: str | None = "udp:127.0.0.1:14650"
+    stop_key: bool = True
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    zones: ZonesConfig = F(factory=ZonesConfig)
+    cues: CuesConfig = F(factory=CuesConfig)
+    supervisor: SupervisorConfig = F(factory=SupervisorConfig)
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The flight link: MAVLink autopilot or Tello."""
+
+    kind: str = F("mavlink", choices=("mavlink", "tello"))
+    url: str = "udpin:0.0.0.0:14540"
+    autopilot: str = F("auto", choices=("auto", "ardupilot", "px4"))
+    system_id: int = F(1, lo=1, hi=255, doc="our (companion) MAVLink system id: same as the vehicle's")
+    component_id: int = F(191, lo=1, hi=255, doc="MAV_COMP_ID_ONBOARD_COMPUTER")
+    target_system: int | None = F(None, lo=1, hi=255)
+    heartbeat_timeout_s: float = F(3.0, lo=0.0, lo_open=True)
+    command_expiry_s: float = F(0.5, lo=0.0, lo_open=True)
+    stream_hz: float = F(10.0, lo=10.0, hi=50.0)
+    signing_key: str | None = None
+    tlog: str | None = None
+    connect_timeout_s: float = F(30.0, lo=0.0, lo_open=True)
+    arm_timeout_s: float = F(60.0, lo=0.0, lo_open=True)
+    tello_host: str = "192.168.10.1"
+    tello_command_port: int = F(8889, lo=1, hi=65535)
+    tello_state_port: int = F(8890, lo=1, hi=65535)
+    tello_bind_host: str = "0.0.0.0"
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    out_dir: str = "flights"
+    save_frames: bool = False
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """A whole flight."""
+
+    camera: CameraConfig = F(factory=CameraConfig)
+    models: ModelsConfig = F(factory=ModelsConfig)
+    vest: VestConfig = F(factory=VestConfig)
+    estimation: EstimationConfig = F(factory=EstimationConfig)
+    filter: FilterConfig = F(factory=FilterConfig)
+    follow: FollowConfig = F(factory=FollowConfig)
+    safety: SafetyConfig = F(factory=SafetyConfig)
+    link: LinkConfig = F(factory=LinkConfig)
+    recorder: RecorderConfig = F(factory=RecorderConfig)
+
+
+# --------------------------------------------------------------------------- loading
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, _pytypes.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if origin is not None:
+        args = ", ".join(_type_name(a) for a in typing.get_args(tp))
+        return f"{origin.__name__}[{args}]"
+    if tp is type(None):
+        return "null"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(value: Any, tp: Any, path: str, problems: list[str]) -> Any:
+    """Convert a YAML value to `tp`, appending a problem (and returning None) when it does not fit."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, _pytypes.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        for a in args:
+            if a is type(None):
+                continue
+            sub: list[str] = []
+            out = _convert(value, a, path, sub)
+            if not sub:
+                return out
+        problems.append(f"{path}: got {value!r}, expected {_type_name(tp)}")
+        return None
+    if dataclasses.is_dataclass(tp):
+        if value is None:
+            value = {}
+        if not isinstance(value, Mapping):
+            problems.append(f"{path}: got {value!r}, expected a mapping of {tp.__name__} keys")
+            return None
+        return _build(tp, value, path, problems)
+    if origin is list:
+        (item_tp,) = typing.get_args(tp) or (Any,)
+        if not isinstance(value, list):
+            problems.append(f"{path}: got {value!r}, expected a list of {_type_name(item_tp)}")
+            return None
+        return [_convert(v, item_tp, f"{path}[{i}]", problems) for i, v in enumerate(value)]
+    if origin is dict:
+        k_tp, v_tp = typing.get_args(tp) or (Any, Any)
+        if not isinstance(value, Mapping):
+            problems.append(f"{path}: got {value!r}, expected a mapping")
+            return None
+        return {str(k): _convert(v, v_tp, f"{path}.{k}", problems) for k, v in value.items()}
+    if tp is Any:
+        return value
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        problems.append(f"{path}: got {value!r}, expected true or false")
+        return None
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        problems.append(f"{path}: got {value!r}, expected an integer")
+        return None
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            v = float(value)
+            if not math.isfinite(v):
+                problems.append(f"{path}: got {value!r}, expected a finite number")
+                return None
+            return v
+        problems.append(f"{path}: got {value!r}, expected a number")
+        return None
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return str(value)  # camera source 0 -> "0"
+        problems.append(f"{path}: got {value!r}, expected a string")
+        return None
+    problems.append(f"{path}: unsupported config type {tp!r}")
+    return None
+
+
+def _check_range(value: Any, meta: Mapping[str, Any], path: str, problems: list[str]) -> None:
+    if value is None or not meta:
+        return
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        problems.append(f"{path}: got {value!r}, expected one of {', '.join(map(str, choices))}")
+        return
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+            rel = ">" if meta.get("lo_open") else ">="
+            problems.append(f"{path}: got {value!r}, expected {rel} {lo}" + (f" ({meta['doc']})" if meta.get("doc") else ""))
+        if hi is not None and (value > hi or (meta.get("hi_open") and value == hi)):
+            rel = "<" if meta.get("hi_open") else "<="
+            problems.append(f"{path}: got {value!r}, expected {rel} {hi}" + (f" ({meta['doc']})" if meta.get("doc") else ""))
+
+
+def _build(cls: type, data: Mapping[str, Any], path: str, problems: list[str]) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            where = f"{path}.{key}" if path else str(key)
+            problems.append(f"{where}: unknown key (known keys: {', '.join(sorted(fields))})")
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        where = f"{path}.{name}" if path else name
+        before = len(problems)
+        value = _convert(data[name], hints[name], where, problems)
+        if len(problems) == before:
+            _check_range(value, f.metadata, where, problems)
+            kwargs[name] = value
+    try:
+        obj = cls(**kwargs)
+    except (TypeError, ValueError) as exc:  # pragma: no cover - defaults are valid
+        problems.append(f"{path or cls.__name__}: {exc}")
+        return None
+    validator = _SECTION_VALIDATORS.get(cls)
+    if validator is not None:
+        problems.extend(f"{path}: {p}" if path else p for p in validator(obj))
+    return obj
+
+
+def validate_section(obj: Any) -> list[str]:
+    """Cross-field problems of one section object (empty when valid)."""
+    validator = _SECTION_VALIDATORS.get(type(obj))
+    return list(validator(obj)) if validator else []
+
+
+def _validate_follow(c: FollowConfig) -> list[str]:
+    out = []
+    if c.d_min >= c.d_max:
+        out.append(f"d_min ({c.d_min} m) must be below d_max ({c.d_max} m)")
+    if not c.d_min <= c.d_target <= c.d_max:
+        out.append(f"d_target ({c.d_target} m) must lie in [d_min, d_max] = [{c.d_min}, {c.d_max}] m")
+    return out
+
+
+def _validate_zones(c: ZonesConfig) -> list[str]:
+    out = []
+    if c.imminent_m >= c.caution_m:
+        out.append(f"imminent_m ({c.imminent_m} m) must be below caution_m ({c.caution_m} m)")
+    if c.enter_k > c.enter_n:
+        out.append(f"enter_k ({c.enter_k}) cannot exceed enter_n ({c.enter_n})")
+    return out
+
+
+def _validate_models(c: ModelsConfig) -> list[str]:
+    if c.depth_min_m >= c.depth_max_m:
+        return [f"depth_min_m ({c.depth_min_m}) must be below depth_max_m ({c.depth_max_m})"]
+    return []
+
+
+def _validate_vest(c: VestConfig) -> list[str]:
+    out = []
+    for i, r in enumerate(c.hsv_ranges):
+        if len(r) != 6:
+            out.append(f"hsv_ranges[{i}]: got {r!r}, expected [h_lo, s_lo, v_lo, h_hi, s_hi, v_hi]")
+            continue
+        if not (0 <= r[0] <= r[3] <= 179):
+            out.append(f"hsv_ranges[{i}]: hue {r[0]}..{r[3]} must lie in 0..179 with lo <= hi")
+        if not (0 <= r[1] <= r[4] <= 255 and 0 <= r[2] <= r[5] <= 255):
+            out.append(f"hsv_ranges[{i}]: saturation/value must lie in 0..255 with lo <= hi")
+    if c.aspect_min >= c.aspect_max:
+        out.append(f"aspect_min ({c.aspect_min}) must be below aspect_max ({c.aspect_max})")
+    return out
+
+
+def _validate_flight(c: FlightConfig) -> list[str]:
+    """Cross-section checks: the follow line must lie inside the camera's FoV band."""
+    from neo_flight.geometry import camera_vfov_rad, follow_line_problems
+
+    vfov = camera_vfov_rad(c.camera)
+    return follow_line_problems(c.follow, vfov, c.camera.pitch_rad, prefix="follow")
+
+
+_SECTION_VALIDATORS: dict[type, Any] = {
+    FollowConfig: _validate_follow,
+    ZonesConfig: _validate_zones,
+    ModelsConfig: _validate_models,
+    VestConfig: _validate_vest,
+    FlightConfig: _validate_flight,
+}
+
+
+def config_from_mapping(data: Mapping[str, Any] | None, source: str | None = None) -> FlightConfig:
+    """Build a `FlightConfig` from a parsed YAML mapping; raises `ConfigError` with every problem."""
+    problems: list[str] = []
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"top level: got {type(data).__name__}, expected a mapping of sections", source)
+    cfg = _build(FlightConfig, data, "", problems)
+    if problems:
+        raise ConfigError(problems, source)
+    return cfg
+
+
+def load_config(path: str | Path | None = None) -> FlightConfig:
+    """Load and validate a flight YAML; None gives the defaults."""
+    if path is None:
+        return FlightConfig()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror}", str(p)) from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"not valid YAML: {exc}", str(p)) from exc
+    return config_from_mapping(data, str(p))
+
+
+def config_to_mapping(cfg: Any) -> dict[str, Any]:
+    """A plain mapping of a config object (for YAML output and logs)."""
+    return dataclasses.asdict(cfg)
+
+
+def default_config_path() -> Path:
+    """The annotated default configuration shipped with the package."""
+    return Path(__file__).with_name("default_config.yaml")
