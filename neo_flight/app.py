@@ -1,0 +1,412 @@
+"""The composition root: the VIP-following mission loop.
+
+camera -> Perception -> VipFilter -> FollowController -> Supervisor.guard -> FlightLink,
+and obstacles -> HazardZones -> CuePolicy -> sinks. The supervisor's state machine
+drives takeoff, acquire, follow, hold and land; this module only carries out its
+decisions. `step(frame)` runs one frame (lockstep); `run()` runs in real time.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Sequence
+
+from controllers.follow import FollowController
+from controllers.kalman import VipFilter
+from neo_flight.config import FlightConfig
+from neo_flight.errors import LinkError, NeoFlightError
+from neo_flight.geometry import camera_intrinsics
+from neo_flight.recorder import FlightRecorder
+from neo_flight.types import (
+    Clock, Cue, Frame, MonotonicClock, ObjectEstimate, SceneEstimate, Telemetry, VelocityCommand, VipTrack,
+)
+from safety.cues import CuePolicy
+from safety.supervisor import Supervisor
+from safety.zones import HazardZones
+
+__all__ = ["FollowMission", "StepResult", "MissionSummary"]
+
+log = logging.getLogger(__name__)
+
+#: Supervisor states in which the mission is over.
+FINAL_STATES = ("landed",)
+
+
+@dataclass
+class StepResult:
+    """What one frame of the mission did."""
+
+    t: float
+    state: str
+    reason: str
+    action: str
+    scene: SceneEstimate | None
+    track: VipTrack | None
+    command: VelocityCommand | None
+    guarded: VelocityCommand | None
+    hazards: list = field(default_factory=list)
+    cues: list[Cue] = field(default_factory=list)
+    telemetry: Telemetry | None = None
+    errors: list[str] = field(default_factory=list)
+
+
+@dataclass
+class MissionSummary:
+    frames: int
+    final_state: str
+    transitions: list[dict]
+    errors: dict[str, int]
+    cues: int
+    commands_sent: int
+
+
+class FollowMission:
+    """One VIP-following flight: wire the parts, step them per frame, carry out the supervisor's decisions."""
+
+    def __init__(
+        self,
+        config: FlightConfig,
+        *,
+        perception: Any,
+        link: Any,
+        camera: Any = None,
+        clock: Clock | None = None,
+        recorder: FlightRecorder | None = None,
+        cue_sinks: Sequence[Callable[[Cue], None]] = (),
+        stop_input: Any = None,
+        lockstep: bool = False,
+        dry_run: bool = False,
+        truth_hook: Callable[[Frame], dict] | None = None,
+    ) -> None:
+        self.config = config
+        self.perception = perception
+        self.link = link
+        self.camera = camera
+        self.clock = clock or MonotonicClock()
+        self.recorder = recorder
+        self.cue_sinks = list(cue_sinks)
+        self.stop_input = stop_input
+        self.lockstep = lockstep
+        self.dry_run = dry_run
+        self.truth_hook = truth_hook
+        intr = camera_intrinsics(config.camera)
+        self.filter = VipFilter(config.filter)
+        self.controller = FollowController(config.follow, vfov_rad=intr.vfov_rad, pitch_rad=config.camera.pitch_rad)
+        self.zones = HazardZones(config.safety.zones)
+        self.cue_policy = CuePolicy(config.safety.cues)
+        self.supervisor = Supervisor(config.safety.supervisor, config.follow)
+        self.frames = 0
+        self.commands_sent = 0
+        self.cues_sent = 0
+        self.errors: dict[str, int] = {}
+        self._stop_requested = False
+        self._landing_sent = False
+        self._disarm_sent = False
+        self._last_takeoff_try = -math.inf
+        self._home: tuple[float, float, float] | None = None
+        self._last_scene: SceneEstimate | None = None
+        self.state = "preflight"
+
+    # ------------------------------------------------------------------ inputs
+    def request_stop(self, reason: str = "operator stop") -> None:
+        """Ask the mission to land and end (Ctrl-C, a stop button)."""
+        if not self._stop_requested:
+            log.warning("stop requested: %s", reason)
+        self._stop_requested = True
+
+    def _count(self, key: str, exc: BaseException | None = None) -> str:
+        self.errors[key] = self.errors.get(key, 0) + 1
+        msg = f"{key}: {exc}" if exc is not None else key
+        log.error("mission error %s", msg, exc_info=exc is not None and not isinstance(exc, NeoFlightError))
+        return msg
+
+    # ------------------------------------------------------------------ one frame
+    def step(self, frame: Frame | None) -> StepResult:
+        """Run one frame through perception, filter, controller, safety and the link."""
+        t = self.clock.now()
+        errs: list[str] = []
+        scene = self._perceive(frame, errs)
+        track = self._filter(t, scene, errs)
+        telemetry = self._telemetry(errs)
+        hazards, zone_update = self._zones(t, scene, errs)
+        stop = self._stop_requested or self._poll_stop()
+        decision = self.supervisor.update(
+            t,
+            track=track,
+            telemetry=telemetry,
+            hazards=hazards,
+            identity_ambiguous=bool(scene.identity_ambiguous) if scene is not None else False,
+            stop_requested=stop,
+            home=self._home or (0.0, 0.0, 0.0),
+        )
+        self.state = decision.state
+        cues: list[Cue] = []
+        if decision.changed:
+            cues += self.cue_policy.on_state(t, decision.state, decision.reason)
+            if self.recorder is not None:
+                self.recorder.sync()
+        if zone_update is not None:
+            cues += self.cue_policy.on_zones(t, zone_update)
+        command, guarded = self._act(t, decision, track, scene, telemetry, errs)
+        cues = self._emit_cues(t, cues, errs)
+        result = StepResult(
+            t, decision.state, decision.reason, decision.action, scene, track, command, guarded,
+            list(hazards), cues, telemetry, errs,
+        )
+        self.frames += 1
+        self._record(frame, result)
+        return result
+
+    def _perceive(self, frame: Frame | None, errs: list[str]) -> SceneEstimate | None:
+        if frame is None:
+            return None
+        try:
+            if self.lockstep or not hasattr(self.perception, "submit"):
+                scene = self.perception.process(frame)
+            else:
+                self.perception.submit(frame)
+                scene = self.perception.latest()
+                if scene is not None and self._last_scene is not None and scene.frame_index == self._last_scene.frame_index:
+                    scene = None  # nothing new finished: predict only
+        except Exception as exc:  # a bad frame never kills the loop
+            errs.append(self._count("perception", exc))
+            return None
+        if scene is not None:
+            self._last_scene = scene
+        return scene
+
+    def _filter(self, t: float, scene: SceneEstimate | None, errs: list[str]) -> VipTrack | None:
+        try:
+            if scene is not None and scene.vip_measurements and not scene.identity_ambiguous:
+                return self.filter.update_measurements(scene.t, scene.vip_measurements)
+            return self.filter.track(t)
+        except Exception as exc:
+            errs.append(self._count("filter", exc))
+            return None
+
+    def _telemetry(self, errs: list[str]) -> Telemetry | None:
+        try:
+            tel = self.link.telemetry()
+        except Exception as exc:
+            errs.append(self._count("telemetry", exc))
+            return None
+        if self._home is None and tel is not None and tel.armed is False and tel.link_ok:
+            self._home = tuple(tel.position)  # type: ignore[assignment]
+        return tel
+
+    def _zones(self, t: float, scene: SceneEstimate | None, errs: list[str]):
+        if scene is None:
+            return list(self.zones.current()) if hasattr(self.zones, "current") else [], None
+        method = self.config.safety.zones.method
+        vip = _pick(scene.vip_estimates, method)
+        obstacles = [o for o in scene.obstacles if o.method == method]
+        try:
+            update = self.zones.update(t, vip, obstacles)
+        except Exception as exc:
+            errs.append(self._count("zones", exc))
+            return [], None
+        return list(update.hazards), update
+
+    def _poll_stop(self) -> bool:
+        if self.stop_input is None:
+            return False
+        try:
+            return bool(self.stop_input.poll())
+        except Exception as exc:
+            self._count("stop_input", exc)
+            return False
+
+    # ------------------------------------------------------------------ acting
+    def _act(self, t, decision, track, scene, telemetry, errs):
+        action = decision.action
+        command: VelocityCommand | None = None
+        guarded: VelocityCommand | None = None
+        try:
+            if action == "arm_takeoff":
+                self._takeoff(t, errs)
+            elif action in ("follow", "backoff"):
+                bearing = track.bearing if track is not None else 0.0
+                if track is not None:
+                    command = self.controller.update(track, bearing, telemetry)
+                else:
+                    command = VelocityCommand.zero(t, "no track")
+                guarded = self.supervisor.guard(command, decision.state, track)
+                self._send(guarded)
+            elif action == "hold":
+                command = VelocityCommand.zero(t, f"hold: {decision.reason}")
+                guarded = self.supervisor.guard(command, decision.state, track)
+                self._send(guarded)
+            elif action == "land":
+                if not self._landing_sent and not self.dry_run:
+                    self.link.land()
+                    self._landing_sent = True
+            elif action == "disarm":
+                if not self._disarm_sent and not self.dry_run and telemetry is not None and telemetry.armed:
+                    self.link.disarm()
+                    self._disarm_sent = True
+            # "release" (pilot override) and "none": send nothing
+        except LinkError as exc:
+            errs.append(self._count("link", exc))
+        except Exception as exc:
+            errs.append(self._count("act", exc))
+        return command, guarded
+
+    def _takeoff(self, t: float, errs: list[str]) -> None:
+        if t - self._last_takeoff_try < 2.0:
+            return
+        self._last_takeoff_try = t
+        if self.dry_run:
+            log.info("dry run: would arm and take off to %.1f m", self.config.safety.supervisor.takeoff_altitude_m)
+            return
+        tel = self.link.telemetry()
+        if not tel.armed:
+            self.link.arm(timeout=self.config.link.arm_timeout_s)
+        self.link.takeoff(self.config.safety.supervisor.takeoff_altitude_m)
+
+    def _send(self, cmd: VelocityCommand) -> None:
+        if self.dry_run:
+            log.info("dry run: would send %s", cmd)
+            return
+        self.link.send_velocity(cmd)
+        self.commands_sent += 1
+
+    def _emit_cues(self, t: float, cues: list[Cue], errs: list[str]) -> list[Cue]:
+        nxt = getattr(self.cue_policy, "next", None)
+        out = list(cues)
+        if nxt is not None:
+            out = []
+            while True:
+                c = nxt(t)
+                if c is None:
+                    break
+                out.append(c)
+        for cue in out:
+            for sink in self.cue_sinks:
+                try:
+                    sink(cue)
+                except Exception as exc:
+                    errs.append(self._count("cue_sink", exc))
+        self.cues_sent += len(out)
+        return out
+
+    def _record(self, frame: Frame | None, r: StepResult) -> None:
+        if self.recorder is None:
+            return
+        scene = r.scene
+        rec: dict[str, Any] = {
+            "type": "frame",
+            "t": r.t,
+            "frame": frame.index if frame is not None else None,
+            "capture_t": frame.t if frame is not None else None,
+            "state": r.state,
+            "reason": r.reason,
+            "action": r.action,
+            "track": r.track,
+            "command": r.command,
+            "guarded": r.guarded,
+            "hazards": r.hazards,
+            "cues": r.cues,
+            "telemetry": r.telemetry,
+            "errors": r.errors,
+        }
+        if scene is not None:
+            rec["estimates"] = {
+                "vip": [_est(e) for e in scene.vip_estimates],
+                "obstacles": [_est(e) for e in scene.obstacles],
+            }
+            rec["timings"] = scene.timings
+            rec["latency"] = scene.latency
+            rec["identity_ambiguous"] = scene.identity_ambiguous
+            rec["recalibrated"] = scene.recalibrated
+            rec["neo_coefficients"] = scene.neo_coefficients
+            rec["reference_reliable"] = scene.reference_reliable
+        if self.truth_hook is not None and frame is not None:
+            rec["truth"] = self.truth_hook(frame)
+        try:
+            self.recorder.write(rec)
+        except Exception as exc:
+            self._count("recorder", exc)
+
+    # ------------------------------------------------------------------ real time
+    def run(self, frames: Iterable[Frame | None] | None = None, *, max_seconds: float | None = None,
+            on_step: Callable[[StepResult], None] | None = None) -> MissionSummary:
+        """Fly until landed, a stop, or `max_seconds`; Ctrl-C or any error lands the drone first."""
+        start = self.clock.now()
+        period = 1.0 / max(self.config.camera.fps, 1.0)
+        source = iter(frames) if frames is not None else None
+        try:
+            while True:
+                t0 = self.clock.now()
+                if max_seconds is not None and t0 - start > max_seconds:
+                    self.request_stop("mission time limit")
+                frame = next(source, None) if source is not None else self._read_camera()
+                result = self.step(frame)
+                if on_step is not None:
+                    on_step(result)
+                if result.state in FINAL_STATES:
+                    break
+                if frames is None:
+                    self.clock.sleep(max(0.0, period - (self.clock.now() - t0)) if frame is None else 0.0)
+        except KeyboardInterrupt:
+            log.warning("interrupted: landing before exit")
+            self.emergency_land("Ctrl-C")
+            raise
+        except BaseException as exc:
+            log.exception("mission loop failed: landing")
+            self.emergency_land(f"loop failure: {exc}")
+            raise
+        return self.summary()
+
+    def _read_camera(self) -> Frame | None:
+        if self.camera is None:
+            return None
+        try:
+            return self.camera.read(self.config.camera.read_timeout_s)
+        except Exception as exc:
+            self._count("camera", exc)
+            return None
+
+    def emergency_land(self, reason: str) -> None:
+        """Best effort: zero velocity, land, and wait briefly for touchdown; never raises."""
+        self.request_stop(reason)
+        if self.dry_run:
+            return
+        try:
+            tel = self.link.telemetry()
+            if tel is not None and tel.armed and not tel.pilot_override:
+                self.link.send_velocity(VelocityCommand.zero(self.clock.now(), reason))
+                self.link.land()
+        except Exception as exc:
+            log.error("emergency land failed (%s): the autopilot's own failsafe is the last line", exc)
+
+    def summary(self) -> MissionSummary:
+        trans = [
+            {"t": tr.t, "from": tr.previous_state, "to": tr.state, "reason": tr.reason}
+            for tr in getattr(self.supervisor, "transitions", [])
+        ]
+        return MissionSummary(self.frames, self.state, trans, dict(self.errors), self.cues_sent, self.commands_sent)
+
+
+def _pick(estimates: Sequence[ObjectEstimate], method: str) -> ObjectEstimate | None:
+    for e in estimates:
+        if e.method == method:
+            return e
+    return estimates[0] if estimates else None
+
+
+def _est(e: ObjectEstimate) -> dict:
+    d = e.detection
+    return {
+        "method": e.method,
+        "class": d.class_name,
+        "distance": e.distance,
+        "bearing": e.bearing,
+        "position": e.position,
+        "box": d.box.as_tuple(),
+        "score": e.score,
+        "track_id": d.track_id,
+        "is_vip": d.is_vip,
+        "extrapolated": e.extrapolated,
+    }

@@ -1,0 +1,161 @@
+# NeoFlight flight configuration: the annotated defaults.
+# Every key is optional; a missing key takes the value shown here. Units are SI
+# (metres, seconds, radians) unless the key names another (fov_deg, *_px, *_pct).
+# Check a file with:  neo-flight config check FILE
+
+camera:
+  source: "0"            # device index, video file, URL (rtsp://, udp://), image folder, or "tello"
+  width: 960             # frame size the camera delivers, px (Tello: 960x720)
+  height: 720
+  fov_deg: 82.6          # field of view along fov_axis (Tello: 82.6 deg diagonal -> ~683 px focal)
+  fov_axis: diagonal     # diagonal | horizontal | vertical
+  fx: null               # explicit intrinsics (px) win over the FoV when fx is set
+  fy: null
+  cx: null
+  cy: null
+  pitch_rad: 0.0         # camera pitch below the horizon, rad, positive down (Tello: level)
+  fps: 30.0
+  read_timeout_s: 1.0    # no frame for this long = stale stream
+
+models:                  # never downloaded: paths to ONNX files you bring (see README)
+  detector: null         # object detector (YOLOv8/YOLO11 export, YOLOX, FastestDet); null = no obstacles
+  detector_layout: auto  # auto | yolov8 | yolox | fastestdet
+  detector_input_size: null
+  detector_conf: 0.25
+  detector_iou: 0.45
+  depth: null            # Monodepth2 or MiDaS-style ONNX; null = Neo disabled
+  depth_kind: monodepth2 # monodepth2 (sigmoid disparity) | midas (relative inverse depth)
+  depth_min_m: 0.1       # Monodepth2's disparity-to-depth range
+  depth_max_m: 100.0
+  vip_detector: vest     # vest: colour detector, needs no weights | detector: a VIP class of the detector
+  vip_class: vip
+  reid: null             # person re-identification ONNX (optional identity check)
+  reid_threshold: 0.75   # cosine similarity to the enrolled VIP
+  providers: [CPUExecutionProvider]
+  threads: null          # onnxruntime intra-op threads; null = onnxruntime's choice
+  worker: true           # run perception in a worker thread (real time)
+
+vest:                    # hazard-vest colour thresholds, OpenCV HSV (H 0-179, S/V 0-255)
+  hsv_ranges:            # [h_lo, s_lo, v_lo, h_hi, s_hi, v_hi]; tune with: neo-flight tune-vest IMAGE
+    - [22, 110, 120, 42, 255, 255]   # fluorescent yellow
+    - [5, 140, 140, 20, 255, 255]    # fluorescent orange
+  min_area_px: 60
+  min_fill: 0.35         # blob area / box area
+  aspect_min: 0.5        # vest box height / width
+  aspect_max: 3.0
+  morph_kernel_px: 5
+  vest_height_m: 0.63    # the paper's vest
+
+estimation:
+  calibration_file: null # YAML from `neo-flight calibrate`; overrides the numbers below
+  vip_methods: [regression, neo, geometric]
+  obstacle_methods: [neo, geometric]
+  regression: null       # {a, b, c, intercept} on the vest box in frame px; from calibration
+  regression_features: [w, h, area]
+  focal_px: null         # null = from the camera intrinsics
+  neo_m: null            # Neo d = m * score + s; from calibration
+  neo_s: null
+  normalization: lt      # center | five_point_uniform | five_point_center_weighted | disc | ring | lt | median | mean
+  percentile: 10.0       # LT: mean of the nearest percentile of the box's scores
+  stride: 1              # pixel sampling stride inside boxes
+  class_heights: {}      # overrides of the Geometric class-height table, m
+  recalibration:         # paper Algorithm 1
+    enabled: true
+    window: 5            # w: 1 FPS detection window
+    window_s: 5.0        # w': seconds of recent frames to refit on
+    alpha: 0.75          # weight of the original samples
+    tau: 0.30            # m: mean |d_ref - d_neo| that triggers a refit
+    fps: 30.0
+    seed: 0
+  blur_threshold: 15.0   # Laplacian variance of the VIP box below this = blurred frame
+  reference_jump: 0.25   # relative jump of the VIP box aspect/height that marks bend/sit/truncation
+
+filter:                  # VIP distance Kalman filter (constant velocity)
+  accel_psd: 0.5         # white-acceleration spectral density, m^2/s^3
+  variance_regression: 0.01   # m^2, per-source measurement variance
+  variance_neo: 0.04
+  variance_geometric: 0.02
+  gate_chi2: 9.0         # Mahalanobis gate, 1 dof (9 = 3 sigma)
+  reinit_after: 10       # consecutive rejections of every source before re-initialising on the VIP
+  t_coast: 0.5           # s without an accepted measurement -> coasting
+  t_lost: 3.0            # s -> lost
+  max_variance: 1.0      # m^2 -> lost
+  nearest_window_s: 1.0  # window of the nearest credible distance
+  initial_rate_variance: 1.0
+
+follow:
+  d_min: 2.0             # m; the paper's safety bounds: d_min >= 2, d_max <= 4
+  d_max: 4.0
+  d_target: 3.0
+  vip_height_m: 1.7
+  visible_fraction: 0.6666666666666666  # the upper 2/3 of the VIP must be in view
+  h_near: null           # h' (drone height - VIP height) at d_min; null = derived from the FoV band
+  h_far: null            # h' at d_max; a line outside the band is rejected at load
+  kp: 0.8
+  ki: 0.05
+  kd: 0.2
+  integral_limit: 1.0
+  feed_forward: 1.0      # share of the VIP's speed fed forward
+  kp_alt: 1.0
+  yaw_kp: 1.5
+  max_speed: 1.5         # m/s
+  max_accel: 1.0         # m/s^2
+  max_vz: 0.5
+  max_yaw_rate: 0.8      # rad/s
+  backoff_speed: 0.5     # m/s when closer than d_min (the drone cannot see behind itself)
+  backoff_max_m: 1.5     # at most this much retreat, then hold
+  coast_grace_s: 0.3
+
+safety:
+  zones:
+    imminent_m: 1.5      # obstacle-to-VIP distance bands (paper §2); edges inclusive
+    caution_m: 5.5
+    hysteresis_m: 0.2
+    enter_k: 2           # raise after k of the last n frames
+    enter_n: 3
+    clear_m: 5           # clear after m frames without it
+    corridor_width_m: null  # optional path corridor; off-path obstacles are not cued imminent
+    match_radius_m: 1.0
+    method: neo          # which estimator places obstacles
+  cues:
+    repeat_interval_s: 4.0
+    min_gap_s: 1.5
+    speech: true         # espeak-ng when installed, else a WAV tone pattern
+    tone_fallback: true
+    tone_dir: null
+    gcs_text: true       # STATUSTEXT to the ground station
+    voice: en
+  supervisor:
+    takeoff_altitude_m: 1.5
+    vip_lost_land_s: 8.0
+    acquire_timeout_s: 20.0
+    link_hold_s: 1.5
+    link_land_s: 8.0
+    battery_reserve_pct: 20.0
+    geofence_radius_m: 100.0
+    geofence_alt_m: 10.0
+    stop_endpoint: "udp:127.0.0.1:14650"   # send the datagram STOP here to land
+    stop_key: true       # a keypress in the CLI stops and lands
+
+link:
+  kind: mavlink          # mavlink | tello
+  url: "udpin:0.0.0.0:14540"   # mavutil string: udpin:, udpout:, tcp:, serial device
+  autopilot: auto        # auto | ardupilot | px4
+  system_id: 1           # our system id (same as the vehicle's; the GCS keeps 255)
+  component_id: 191      # MAV_COMP_ID_ONBOARD_COMPUTER: never masks the GCS heartbeat
+  target_system: null    # null = the first autopilot heard
+  heartbeat_timeout_s: 3.0
+  command_expiry_s: 0.5  # a velocity command older than this is never re-sent
+  stream_hz: 10.0        # setpoint stream rate (>= 10 Hz)
+  signing_key: null      # MAVLink 2 signing passphrase; never logged
+  tlog: null             # path of a .tlog of every message
+  connect_timeout_s: 30.0
+  arm_timeout_s: 60.0
+  tello_host: 192.168.10.1
+  tello_command_port: 8889
+  tello_state_port: 8890
+  tello_bind_host: 0.0.0.0
+
+recorder:
+  out_dir: flights
+  save_frames: false
