@@ -1,0 +1,64 @@
+"""`neo-flight sitl mavlink|tello`: a standalone simulated vehicle in real time, until Ctrl-C."""
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("sitl", help="run a simulated vehicle (MAVLink or Tello) for any ground station or client")
+    sub = p.add_subparsers(dest="sitl_kind", required=True)
+    m = sub.add_parser("mavlink", help="an ArduCopter-like GUIDED vehicle speaking MAVLink 2")
+    m.add_argument("--mavlink", default="tcpin:127.0.0.1:5760",
+                   help="mavutil endpoint: tcpin:HOST:PORT (like ArduPilot SITL) or udpout:127.0.0.1:14550 "
+                        "towards a ground station (default tcpin:127.0.0.1:5760)")
+    m.add_argument("--home-lat", type=float, default=47.397742, help="home latitude, deg")
+    m.add_argument("--home-lon", type=float, default=8.545594, help="home longitude, deg")
+    m.add_argument("--home-alt", type=float, default=488.0, help="home altitude AMSL, m")
+    m.add_argument("--system-id", type=int, default=1)
+    m.add_argument("--time-to-ready", type=float, default=2.0, help="seconds of PreArm refusals after boot")
+    m.add_argument("--guided-timeout", type=float, default=3.0, help="velocity target timeout, s (GUID_TIMEOUT)")
+    m.add_argument("--gcs-timeout", type=float, default=5.0, help="GCS heartbeat failsafe timeout, s")
+    m.add_argument("--gcs-sysid", type=int, default=255, help="ground-station system id watched (SYSID_MYGCS)")
+    m.add_argument("--no-gcs-failsafe", action="store_true", help="disable the GCS failsafe (FS_GCS_ENABLE=0)")
+    m.add_argument("--signing-key", help="MAVLink 2 signing key: 64 hex digits or a passphrase")
+    m.set_defaults(func=run_mavlink)
+    t = sub.add_parser("tello", help="a Tello SDK 2.0 emulator")
+    t.add_argument("--host", default="127.0.0.2", help="address to listen on (default 127.0.0.2)")
+    t.add_argument("--command-port", type=int, default=8889)
+    t.add_argument("--state-port", type=int, default=8890, help="port the state is sent to on the client")
+    t.add_argument("--video-port", type=int, default=11111, help="client port for H.264 video (0: no video)")
+    t.set_defaults(func=run_tello)
+
+
+def run_mavlink(args: argparse.Namespace) -> int:
+    from sim_sitl.mavlink_vehicle import MavlinkVehicle
+
+    vehicle = MavlinkVehicle(
+        args.mavlink, time_to_ready=args.time_to_ready, guided_timeout=args.guided_timeout,
+        gcs_timeout=args.gcs_timeout, fs_gcs_enable=not args.no_gcs_failsafe, gcs_sysid=args.gcs_sysid,
+        system_id=args.system_id, signing_key=args.signing_key, home_lat=args.home_lat,
+        home_lon=args.home_lon, home_alt_m=args.home_alt,
+    )
+    print(f"simulated MAVLink vehicle (system {args.system_id}) on {args.mavlink}"
+          f" (port {vehicle.port}); Ctrl-C to stop", file=sys.stderr)
+    try:
+        vehicle.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        vehicle.close()
+    return 0
+
+
+def run_tello(args: argparse.Namespace) -> int:
+    from sim_sitl.tello_vehicle import serve
+
+    print(f"Tello emulator on {args.host}:{args.command_port}; Ctrl-C to stop", file=sys.stderr)
+    try:
+        serve(args.host, args.command_port, args.state_port,
+              video_port=args.video_port or None, stop=threading.Event())
+    except KeyboardInterrupt:
+        pass
+    return 0

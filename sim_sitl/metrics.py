@@ -1,0 +1,287 @@
+"""Closed-loop metrics from a flight log's records (the `metrics.json` schema of DESIGN.md).
+
+Each frame record carries the mission's estimates, track, state and cues, and (in the
+simulator) a `truth` entry written by the runner: the true VIP distance, heights,
+object boxes and their true distances to the VIP. Everything here is a pure
+function of those records, so `neo-flight replay` can recompute it from a log.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from safety.zones import classify
+
+__all__ = ["compute_metrics", "error_stats", "match_estimates"]
+
+VIP_METHODS = ("regression", "neo", "geometric")
+OBSTACLE_METHODS = ("neo", "geometric")
+#: A cue counts for a true hazard episode if it names the hazard within this long after it began.
+CUE_WINDOW_S = 3.0
+
+
+def error_stats(errors: Sequence[float], signed: bool = True) -> dict[str, float | None | int]:
+    """median_abs, p95_abs, median_signed (true - predicted, the paper's sign) and count."""
+    e = np.asarray([x for x in errors if x is not None and math.isfinite(x)], dtype=float)
+    if e.size == 0:
+        return {"median_abs": None, "p95_abs": None, "median_signed": None, "count": 0}
+    a = np.abs(e)
+    out: dict[str, float | None | int] = {
+        "median_abs": float(np.median(a)),
+        "p95_abs": float(np.percentile(a, 95)),
+        "count": int(e.size),
+    }
+    if signed:
+        out["median_signed"] = float(np.median(e))
+    return out
+
+
+def match_estimates(estimates: Sequence[Mapping[str, Any]], objects: Sequence[Mapping[str, Any]],
+                    min_iou: float = 0.3) -> list[tuple[Mapping[str, Any], Mapping[str, Any]]]:
+    """Pair obstacle estimates with true objects by best box IoU (class must agree loosely)."""
+    pairs = []
+    for est in estimates:
+        best, best_iou = None, min_iou
+        for obj in objects:
+            if obj.get("is_vip") or obj.get("box") is None:
+                continue
+            iou = _iou(est["box"], obj["box"])
+            if iou > best_iou:
+                best, best_iou = obj, iou
+        if best is not None:
+            pairs.append((est, best))
+    return pairs
+
+
+def _iou(a: Sequence[float], b: Sequence[float]) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _frames(records: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    return [r for r in records if r.get("type") == "frame"]
+
+
+def compute_metrics(
+    records: Iterable[Mapping[str, Any]],
+    *,
+    scenario: str,
+    seed: int,
+    sim_seconds: float,
+    wall_seconds: float,
+    d_band: tuple[float, float] = (2.0, 4.0),
+    bands: tuple[float, float] = (1.5, 5.5),
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The metrics.json dictionary (DESIGN.md schema, extra keys under their own names)."""
+    frames = _frames(records)
+    truth_frames = [r for r in frames if r.get("truth")]
+    metrics: dict[str, Any] = {
+        "scenario": scenario,
+        "seed": seed,
+        "sim_seconds": sim_seconds,
+        "wall_seconds": wall_seconds,
+        "realtime_factor": (sim_seconds / wall_seconds) if wall_seconds > 0 else None,
+    }
+    metrics["follow"] = _follow_metrics(truth_frames, d_band)
+    metrics["vip_distance_error_m"] = _vip_errors(truth_frames)
+    metrics["obstacle_distance_error_m"] = _obstacle_errors(truth_frames)
+    metrics["cues"] = _cue_metrics(truth_frames, bands, sim_seconds)
+    metrics["failsafe"] = _failsafe(frames)
+    metrics["collisions"] = _collisions(truth_frames)
+    metrics["setpoint_rate_hz"] = _setpoint_rate(truth_frames)
+    if extra:
+        for k, v in extra.items():
+            metrics.setdefault(k, v)
+    return metrics
+
+
+def _acquired_index(frames: Sequence[Mapping[str, Any]]) -> int | None:
+    for i, r in enumerate(frames):
+        if r.get("state") == "follow":
+            return i
+    return None
+
+
+def _follow_metrics(frames: Sequence[Mapping[str, Any]], d_band: tuple[float, float]) -> dict[str, Any]:
+    i0 = _acquired_index(frames)
+    airborne = [r for r in frames if r["truth"].get("airborne")]
+    min_d = min((r["truth"]["vip_distance"] for r in airborne), default=None)
+    if i0 is None:
+        return {"time_in_band_frac": None, "min_vip_distance_m": min_d, "h_offset_rms_error_m": None,
+                "acquired_at_s": None}
+    after = [r for r in frames[i0:] if r["truth"].get("airborne")]
+    following = [r for r in after if r.get("state") == "follow"]
+    in_band = [d_band[0] <= r["truth"]["vip_distance"] <= d_band[1] for r in after]
+    h_err = [r["truth"]["h_offset"] - r["truth"]["h_target"] for r in following
+             if r["truth"].get("h_target") is not None]
+    return {
+        "time_in_band_frac": float(np.mean(in_band)) if in_band else None,
+        "min_vip_distance_m": min_d,
+        "h_offset_rms_error_m": float(np.sqrt(np.mean(np.square(h_err)))) if h_err else None,
+        "acquired_at_s": frames[i0]["t"],
+    }
+
+
+def _vip_errors(frames: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    errs: dict[str, list[float]] = {m: [] for m in (*VIP_METHODS, "filtered")}
+    for r in frames:
+        truth = r["truth"]
+        d_true = truth.get("vip_distance_cam")
+        if d_true is None or not truth.get("vip_visible"):
+            continue
+        for e in (r.get("estimates") or {}).get("vip", []):
+            if e["method"] in errs and e.get("distance") is not None:
+                errs[e["method"]].append(d_true - e["distance"])
+        tr = r.get("track")
+        if tr and tr.get("status") == "tracking" and tr.get("distance") is not None:
+            errs["filtered"].append(d_true - tr["distance"])
+    return {m: error_stats(v) for m, v in errs.items()}
+
+
+def _obstacle_errors(frames: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    out: dict[str, dict[str, list[float]]] = {m: {} for m in OBSTACLE_METHODS}
+    for r in frames:
+        objs = r["truth"].get("objects", [])
+        ests = (r.get("estimates") or {}).get("obstacles", [])
+        for method in OBSTACLE_METHODS:
+            mine = [e for e in ests if e["method"] == method and e.get("distance") is not None]
+            for est, obj in match_estimates(mine, objs):
+                out[method].setdefault(obj["class"], []).append(obj["distance_cam"] - est["distance"])
+    return {m: {c: {k: v for k, v in error_stats(errs).items() if k != "median_signed"}
+                for c, errs in sorted(per.items())} for m, per in out.items()}
+
+
+def _true_episodes(frames: Sequence[Mapping[str, Any]], bands: tuple[float, float]) -> list[dict[str, Any]]:
+    """Episodes of a true hazard: a visible object in a band, ahead of the VIP, during the flight."""
+    open_eps: dict[tuple[int, str], dict[str, Any]] = {}
+    episodes: list[dict[str, Any]] = []
+    for r in frames:
+        t = r["t"]
+        if r.get("state") not in ("follow", "hold"):
+            continue
+        seen = set()
+        for obj in r["truth"].get("objects", []):
+            if obj.get("is_vip") or obj.get("box") is None or obj.get("ahead", 0.0) < 0.0:
+                continue
+            level = classify(obj["distance_to_vip"], bands)
+            if level is None:
+                continue
+            key = (obj["id"], level)
+            seen.add(key)
+            ep = open_eps.get(key)
+            if ep is None:
+                ep = {"id": obj["id"], "class": obj["class"], "level": level, "start": t, "end": t}
+                open_eps[key] = ep
+                episodes.append(ep)
+            ep["end"] = t
+        for key in [k for k in open_eps if k not in seen]:
+            # a one-frame gap does not end an episode; a second one does
+            ep = open_eps[key]
+            if t - ep["end"] > 0.5:
+                del open_eps[key]
+    return episodes
+
+
+def _cue_metrics(frames: Sequence[Mapping[str, Any]], bands: tuple[float, float], sim_seconds: float) -> dict[str, Any]:
+    episodes = [ep for ep in _true_episodes(frames, bands) if ep["end"] - ep["start"] >= 0.5]
+    cues = [(r["t"], c) for r in frames for c in (r.get("cues") or []) if c.get("kind") == "hazard"]
+    latencies = []
+    cued = 0
+    for ep in episodes:
+        hit = None
+        for t, c in cues:
+            if ep["start"] <= t <= max(ep["end"], ep["start"] + CUE_WINDOW_S) and _cue_names(c, ep):
+                hit = t
+                break
+        if hit is not None:
+            cued += 1
+            latencies.append(hit - ep["start"])
+    # a hazard cue is a false alarm when no true object of its class was within the caution band (+ margin)
+    false = 0
+    for t, c in cues:
+        near = [ep for ep in _true_episodes_at(frames, t) if _cue_class(c) in (None, ep["class"])]
+        if not near:
+            false += 1
+    flight_min = max(sim_seconds, 1e-9) / 60.0
+    return {
+        "hazards_true": len(episodes),
+        "hazards_cued": cued,
+        "recall": (cued / len(episodes)) if episodes else None,
+        "false_alarms_per_min": false / flight_min,
+        "latency_s_p95": float(np.percentile(latencies, 95)) if latencies else None,
+        "hazard_cues": len(cues),
+        "false_alarms": false,
+    }
+
+
+def _cue_class(cue: Mapping[str, Any]) -> str | None:
+    text = str(cue.get("text", ""))
+    return text.split(" ")[0] if text else None
+
+
+def _cue_names(cue: Mapping[str, Any], ep: Mapping[str, Any]) -> bool:
+    return str(cue.get("text", "")).startswith(_speech_class(ep["class"]))
+
+
+def _speech_class(class_name: str) -> str:
+    return {"person": "person", "motorcycle": "scooter"}.get(class_name, class_name).split("_")[0]
+
+
+def _true_episodes_at(frames: Sequence[Mapping[str, Any]], t: float, margin: float = 1.0) -> list[dict[str, Any]]:
+    """True objects within caution + margin of the VIP within 1 s of time t."""
+    out = []
+    for r in frames:
+        if abs(r["t"] - t) > 1.0:
+            continue
+        for obj in r["truth"].get("objects", []):
+            if obj.get("is_vip") or obj.get("box") is None:
+                continue
+            if obj["distance_to_vip"] <= 5.5 + margin:
+                out.append({"class": _speech_class(obj["class"])})
+    return out
+
+
+def _failsafe(frames: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    events = []
+    prev = None
+    for r in frames:
+        st = r.get("state")
+        if st != prev:
+            events.append({"t": r["t"], "state": st, "reason": r.get("reason", "")})
+            prev = st
+    last = frames[-1] if frames else {}
+    tel = last.get("telemetry") or {}
+    final = last.get("state")
+    if final == "landed" and not tel.get("armed", False):
+        outcome = "landed_disarmed"
+    elif final == "landed":
+        outcome = "landed"
+    else:
+        outcome = f"ended_in_{final}"
+    return {"events": events, "outcome": outcome}
+
+
+def _collisions(frames: Sequence[Mapping[str, Any]]) -> int:
+    count, inside = 0, False
+    for r in frames:
+        hit = bool(r["truth"].get("collision"))
+        if hit and not inside:
+            count += 1
+        inside = hit
+    return count
+
+
+def _setpoint_rate(frames: Sequence[Mapping[str, Any]]) -> float | None:
+    """Mean setpoint rate the vehicle received while the mission was commanding motion."""
+    active = [r for r in frames if r.get("state") in ("follow", "hold") and r["truth"].get("setpoints") is not None]
+    if len(active) < 2:
+        return None
+    span = active[-1]["t"] - active[0]["t"]
+    n = active[-1]["truth"]["setpoints"] - active[0]["truth"]["setpoints"]
+    return n / span if span > 0 else None
