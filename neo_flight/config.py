@@ -114,6 +114,14 @@ class VestConfig:
     aspect_max: float = F(3.0, lo=0.0, lo_open=True)
     morph_kernel_px: int = F(5, lo=1)
     vest_height_m: float = F(0.63, lo=0.0, lo_open=True)
+    #: Colour search runs on the frame downscaled to at most this width (areas/kernels stay in frame px).
+    max_width_px: int = F(640, lo=32)
+    #: At most this many ranked vest candidates per frame.
+    max_candidates: int = F(5, lo=1)
+    #: Fill of the blob box's emptier end third (top or bottom) over its fuller one: rejects cones.
+    min_taper: float = F(0.45, lo=0.0, hi=1.0)
+    #: Shortest box side of a vest, frame px (smaller fragments are noise, not measurable vests).
+    min_side_px: int = F(12, lo=1)
 
 
 @dataclass(frozen=True)
@@ -166,9 +174,13 @@ class FilterConfig:
     reinit_after: int = F(10, lo=1)
     t_coast: float = F(0.5, lo=0.0, lo_open=True)
     t_lost: float = F(3.0, lo=0.0, lo_open=True)
-    max_variance: float = F(1.0, lo=0.0, lo_open=True)
+    max_variance: float = F(2.5, lo=0.0, lo_open=True, doc="m^2: lost above this; 2.5 lets a 2 s dropout coast")
     nearest_window_s: float = F(1.0, lo=0.0, lo_open=True)
     initial_rate_variance: float = F(1.0, lo=0.0, lo_open=True)
+    #: A reading below this fraction of the filtered distance is not credible for `nearest`.
+    nearest_floor_ratio: float = F(0.5, lo=0.0, hi=1.0)
+    #: Variance multiplier for measurements flagged unreliable (bent/seated/truncated box).
+    unreliable_variance_scale: float = F(4.0, lo=1.0)
 
 
 @dataclass(frozen=True)
@@ -212,6 +224,10 @@ class ZonesConfig:
     corridor_width_m: float | None = F(None, lo=0.0, lo_open=True)
     match_radius_m: float = F(1.0, lo=0.0, lo_open=True)
     method: str = F("neo", choices=("neo", "geometric", "regression"))
+    #: An obstacle within this lateral offset of the VIP's path is "ahead", else left/right.
+    ahead_half_width_m: float = F(0.5, lo=0.0)
+    #: Keep the last VIP position this long while the VIP is unseen; then no hazards are measured.
+    vip_hold_s: float = F(1.0, lo=0.0)
 
 
 @dataclass(frozen=True)
@@ -225,6 +241,10 @@ class CuesConfig:
     tone_dir: str | None = None
     gcs_text: bool = True
     voice: str = "en"
+    #: A standing imminent hazard is repeated at most this often (caution: repeat_interval_s).
+    imminent_repeat_s: float = F(2.0, lo=0.0)
+    #: Speech rate used to estimate how long an utterance lasts, words per second.
+    speech_rate_wps: float = F(2.9, lo=0.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -241,6 +261,17 @@ class SupervisorConfig:
     geofence_alt_m: float = F(10.0, lo=0.0, lo_open=True)
     stop_endpoint: str | None = "udp:127.0.0.1:14650"
     stop_key: bool = True
+    #: Cue first, act after: seconds between the "taking off" / "landing" cue and the action.
+    cue_lead_s: float = F(2.0, lo=0.0)
+    #: Landing waits to stop and for the VIP to be >= d_min away, at most this long.
+    land_wait_max_s: float = F(15.0, lo=0.0)
+    stopped_speed_mps: float = F(0.3, lo=0.0, lo_open=True)
+    #: Outside the geofence: hold, and land if still outside after this long.
+    geofence_land_s: float = F(10.0, lo=0.0)
+    takeoff_timeout_s: float = F(30.0, lo=0.0, lo_open=True)
+    #: Modes we command; leaving them after being in them is a pilot override. Empty disables the check.
+    commanded_modes: list[str] = F(factory=lambda: ["GUIDED", "GUIDED_NOGPS", "OFFBOARD", "LAND", "AUTO.LAND",
+                                                    "TAKEOFF", "AUTO.TAKEOFF"])
 
 
 @dataclass(frozen=True)

@@ -79,9 +79,11 @@ filter:                  # VIP distance Kalman filter (constant velocity)
   reinit_after: 10       # consecutive rejections of every source before re-initialising on the VIP
   t_coast: 0.5           # s without an accepted measurement -> coasting
   t_lost: 3.0            # s -> lost
-  max_variance: 1.0      # m^2 -> lost
+  max_variance: 2.5      # m^2 -> lost (2.5 lets a 2 s dropout coast until t_lost)
   nearest_window_s: 1.0  # window of the nearest credible distance
   initial_rate_variance: 1.0
+  nearest_floor_ratio: 0.5     # readings below this share of the filtered distance are not credible for `nearest`
+  unreliable_variance_scale: 4.0  # variance multiplier for measurements flagged unreliable (bend/sit/truncation)
 
 follow:
   d_min: 2.0             # m; the paper's safety bounds: d_min >= 2, d_max <= 4
@@ -117,6 +119,8 @@ safety:
     corridor_width_m: null  # optional path corridor; off-path obstacles are not cued imminent
     match_radius_m: 1.0
     method: neo          # which estimator places obstacles
+    ahead_half_width_m: 0.5  # within this lateral offset of the VIP's path an obstacle is "ahead"
+    vip_hold_s: 1.0      # VIP unseen: keep its last position this long, then no hazards are measured
   cues:
     repeat_interval_s: 4.0
     min_gap_s: 1.5
@@ -125,6 +129,8 @@ safety:
     tone_dir: null
     gcs_text: true       # STATUSTEXT to the ground station
     voice: en
+    imminent_repeat_s: 2.0   # a standing imminent hazard is repeated at most this often
+    speech_rate_wps: 2.9     # words per second, to estimate when an utterance ends
   supervisor:
     takeoff_altitude_m: 1.5
     vip_lost_land_s: 8.0
@@ -136,6 +142,13 @@ safety:
     geofence_alt_m: 10.0
     stop_endpoint: "udp:127.0.0.1:14650"   # send the datagram STOP here to land
     stop_key: true       # a keypress in the CLI stops and lands
+    cue_lead_s: 2.0      # cue "taking off" / "landing" this long before acting
+    land_wait_max_s: 15.0  # landing waits to stop with the VIP >= d_min away, at most this long
+    stopped_speed_mps: 0.3
+    geofence_land_s: 10.0  # outside the geofence: hold, then land after this long
+    takeoff_timeout_s: 30.0
+    # leaving these modes after being in them is a pilot override (empty list: no mode check)
+    commanded_modes: [GUIDED, GUIDED_NOGPS, OFFBOARD, LAND, AUTO.LAND, TAKEOFF, AUTO.TAKEOFF]
 
 link:
   kind: mavlink          # mavlink | tello

@@ -1,0 +1,258 @@
+"""Follow controller: distance hold in [d_min, d_max], FoV-constrained height, yaw centring.
+
+Returns a `VelocityCommand` in body FRD (vx forward = towards the VIP, who walks ahead of the
+drone facing away from it; vz down positive; yaw_rate positive clockwise seen from above).
+Hard rules, applied after the control law so no gain setting can break them:
+
+- governing distance (`VipTrack.governing_distance`) below d_min: never a forward component;
+  back off at <= backoff_speed for at most backoff_max_m of retreat (integrated from the
+  commanded speed and time), then hold until back in band;
+- an empty FoV band at the governing distance: back off the same way, hold altitude;
+- any reverse motion is blind (one front camera), so vx >= -backoff_speed always;
+- the distance hold follows the nearest source when it reads well below the fused value;
+- forward speed never exceeds the braking envelope sqrt(2 * max_accel * (d_gov - d_min - 0.1 m)), so the
+  drone can stop before d_min even if the VIP stops dead;
+- `coasting` for longer than coast_grace_s: zero horizontal speed, hold altitude;
+- `lost`: a hold command that says so (the supervisor decides about landing).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from neo_flight.config import FollowConfig, validate_section
+from neo_flight.errors import ConfigError
+from neo_flight.geometry import follow_line, follow_line_problems, offset_band
+from neo_flight.types import CameraIntrinsics, Telemetry, VelocityCommand, VipTrack
+
+__all__ = ["offset_band", "FollowController", "target_offset"]
+
+#: The retreat budget is refilled only once the governing distance is this far above d_min,
+#: so noise around d_min cannot refill it on every frame.
+RESET_HYSTERESIS_M = 0.1
+#: The distance hold uses min(fused, governing + this): when the nearest source reads well below
+#: the fused value (a bent VIP's box sources read far), the hold follows the nearest source
+#: instead of closing in on a distance that is not there; within this margin the smooth fused
+#: value is used and the raw sources' noise stays out of the command.
+NEAREST_TRUST_M = 0.3
+#: Distance kept in hand by the braking envelope for latency and the vehicle's response lag.
+ENVELOPE_MARGIN_M = 0.1
+#: Longest time step the slew limits accept (a stalled loop must not allow a huge jump).
+MAX_SLEW_DT_S = 0.5
+
+
+def target_offset(d: float, follow: FollowConfig, vfov_rad: float, pitch_rad: float = 0.0) -> float:
+    """h' on the follow line at distance d, clamped into `offset_band(d)`.
+
+    The line joins (h_near, d_min) and (h_far, d_max) (extrapolated outside). Where the band is
+    empty the unclamped line value is returned; the controller does not fly to it (it backs off).
+    """
+    h_near, h_far = follow_line(follow, vfov_rad, pitch_rad)
+    s = (d - follow.d_min) / (follow.d_max - follow.d_min)
+    h = h_near + s * (h_far - h_near)
+    lo, hi = offset_band(d, vfov_rad, pitch_rad, follow.vip_height_m, follow.visible_fraction)
+    if lo > hi:
+        return h
+    return min(max(h, lo), hi)
+
+
+def _range_problems(cfg: FollowConfig) -> list[str]:
+    """Field range violations of a section built in code (YAML loading checks these already)."""
+    out = []
+    for f in dataclasses.fields(cfg):
+        meta, v = f.metadata, getattr(cfg, f.name)
+        if not meta or not isinstance(v, (int, float)) or isinstance(v, bool):
+            continue
+        lo, hi = meta.get("lo"), meta.get("hi")
+        if not math.isfinite(v):
+            out.append(f"follow.{f.name}: got {v!r}, expected a finite number")
+        elif lo is not None and (v < lo or (meta.get("lo_open") and v == lo)):
+            out.append(f"follow.{f.name}: got {v!r}, expected {'>' if meta.get('lo_open') else '>='} {lo}")
+        elif hi is not None and (v > hi or (meta.get("hi_open") and v == hi)):
+            out.append(f"follow.{f.name}: got {v!r}, expected {'<' if meta.get('hi_open') else '<='} {hi}")
+    return out
+
+
+def _clamp(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else hi if v > hi else v
+
+
+def _slew(target: float, previous: float, max_step: float) -> float:
+    return _clamp(target, previous - max_step, previous + max_step)
+
+
+class FollowController:
+    """Distance/height/yaw follow law with hard safety rules (see module docstring).
+
+    Give the camera either as `vfov_rad` (+ `pitch_rad`) or as `intrinsics` (its vfov is used).
+    """
+
+    def __init__(
+        self,
+        config: FollowConfig | None = None,
+        *,
+        vfov_rad: float | None = None,
+        pitch_rad: float = 0.0,
+        intrinsics: CameraIntrinsics | None = None,
+    ) -> None:
+        self.config = config or FollowConfig()
+        if vfov_rad is None:
+            if intrinsics is None:
+                raise ConfigError("FollowController needs the camera: pass vfov_rad or intrinsics")
+            vfov_rad = intrinsics.vfov_rad
+        if not (math.isfinite(vfov_rad) and 0.0 < vfov_rad < math.pi):
+            raise ConfigError(f"FollowController: vfov_rad must lie in (0, pi), got {vfov_rad}")
+        if not (math.isfinite(pitch_rad) and abs(pitch_rad) <= 0.5 * math.pi):
+            raise ConfigError(f"FollowController: pitch_rad must lie in [-pi/2, pi/2], got {pitch_rad}")
+        self.vfov_rad = float(vfov_rad)
+        self.pitch_rad = float(pitch_rad)
+        problems = _range_problems(self.config) + validate_section(self.config)
+        if not problems:
+            problems += follow_line_problems(self.config, self.vfov_rad, self.pitch_rad)
+        if problems:
+            raise ConfigError(problems, "follow")
+        self.h_near, self.h_far = follow_line(self.config, self.vfov_rad, self.pitch_rad)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the integrator, slew history, retreat budget and coasting timer."""
+        self._integral = 0.0
+        self._last_t: float | None = None
+        self._last_dt = 0.0
+        self._last = VelocityCommand.zero()
+        self._retreat_m = 0.0
+        self._coasting_since: float | None = None
+
+    @property
+    def retreat_m(self) -> float:
+        """Retreat commanded since the VIP was last back in band, m."""
+        return self._retreat_m
+
+    # ------------------------------------------------------------------ geometry
+
+    def band(self, d: float) -> tuple[float, float]:
+        """The admissible h' interval at distance d (lo > hi: empty)."""
+        c = self.config
+        return offset_band(d, self.vfov_rad, self.pitch_rad, c.vip_height_m, c.visible_fraction)
+
+    def target_offset(self, d: float) -> float:
+        """h' the controller aims for at distance d (line clamped into the band)."""
+        return target_offset(d, self.config, self.vfov_rad, self.pitch_rad)
+
+    def target_altitude(self, d: float) -> float:
+        """Drone height above the VIP's ground the controller aims for at distance d."""
+        return self.config.vip_height_m + self.target_offset(d)
+
+    # ------------------------------------------------------------------ control
+
+    def update(self, track: VipTrack, bearing_rad: float, telemetry: Telemetry | None) -> VelocityCommand:
+        """One command from the VIP track, the VIP's bearing (rad, + right) and telemetry (may be None)."""
+        c = self.config
+        t = float(track.t) if math.isfinite(track.t) else (self._last_t or 0.0)
+        dt = 0.0 if self._last_t is None else _clamp(t - self._last_t, 0.0, MAX_SLEW_DT_S)
+        # Retreat integrates the previous command over the time it was in force.
+        self._retreat_m += max(0.0, -self._last.vx) * dt
+        self._last_t = t
+        if dt > 0.0:
+            self._last_dt = dt
+
+        if track.status == "lost" or not math.isfinite(track.distance):
+            self._coasting_since = None
+            return self._emit(VelocityCommand.zero(t, reason="lost: hold"), hard_stop=True)
+
+        if track.status == "coasting":
+            if self._coasting_since is None:
+                self._coasting_since = t
+            if t - self._coasting_since > c.coast_grace_s:
+                self._integral = 0.0
+                return self._emit(VelocityCommand.zero(t, reason="coasting: hold"), hard_stop=True)
+        else:
+            self._coasting_since = None
+
+        d = float(track.distance)
+        gov = float(track.governing_distance)
+        if not math.isfinite(gov):
+            gov = d
+        lo, hi = self.band(gov)
+        band_empty = lo > hi
+        if gov >= c.d_min + RESET_HYSTERESIS_M and not band_empty:
+            self._retreat_m = 0.0
+
+        yaw = self._yaw(bearing_rad)
+        step = c.max_accel * dt
+
+        if gov < c.d_min or band_empty:
+            self._integral = 0.0
+            why = (f"FoV band empty at {gov:.2f} m" if band_empty
+                   else f"nearest {gov:.2f} m < d_min {c.d_min:.2f} m")
+            remaining = c.backoff_max_m - self._retreat_m
+            if remaining <= 1e-9:
+                vx = 0.0
+                reason = f"backoff limit: retreated {self._retreat_m:.2f} m, hold ({why})"
+            else:
+                speed = c.backoff_speed
+                if self._last_dt > 0.0:
+                    # Do not let the next interval overrun the retreat budget.
+                    speed = min(speed, remaining / self._last_dt)
+                vx = _slew(-speed, min(self._last.vx, 0.0), step)
+                reason = f"backoff: {why}"
+            vz = 0.0 if band_empty else self._vz(gov, telemetry, step)
+            vx = _clamp(vx, -c.backoff_speed, 0.0)
+            return self._emit(VelocityCommand(vx, 0.0, vz, yaw, t=t, reason=reason))
+
+        # Forward PID on (d - d_target): derivative on measurement is the filter's rate.
+        d_hold = min(d, gov + NEAREST_TRUST_M)
+        err = d_hold - c.d_target
+        rate = track.rate
+        if d_hold < d:
+            # The sources disagree: the fused rate may be the box sources drifting (a VIP bending),
+            # not the VIP walking away, so it must not pull the drone forward.
+            rate = min(rate, 0.0)
+        v_drone = self._forward_speed(telemetry)
+        v_vip = rate + v_drone
+        raw = c.kp * err + c.ki * self._integral + c.kd * rate + c.feed_forward * v_vip
+        envelope = math.sqrt(2.0 * c.max_accel * max(0.0, gov - c.d_min - ENVELOPE_MARGIN_M))
+        hi_vx = min(c.max_speed, envelope)
+        lo_vx = -c.backoff_speed
+        vx = _clamp(_slew(raw, self._last.vx, step), lo_vx, hi_vx)
+        # Conditional integration: no wind-up while a speed or slew limit holds the output back.
+        saturated = (vx < raw and err > 0.0) or (vx > raw and err < 0.0)
+        if not saturated and dt > 0.0:
+            self._integral = _clamp(self._integral + err * dt, -c.integral_limit, c.integral_limit)
+        vz = self._vz(gov, telemetry, step)
+        reason = "follow" if track.status == "tracking" else "coasting: predict"
+        if vx == envelope and envelope < c.max_speed:
+            reason += " (braking envelope)"
+        return self._emit(VelocityCommand(vx, 0.0, vz, yaw, t=t, reason=reason))
+
+    # ------------------------------------------------------------------ parts
+
+    def _yaw(self, bearing_rad: float) -> float:
+        if not math.isfinite(bearing_rad):
+            return 0.0
+        m = self.config.max_yaw_rate
+        return _clamp(self.config.yaw_kp * bearing_rad, -m, m)
+
+    def _vz(self, d_gov: float, telemetry: Telemetry | None, step: float) -> float:
+        """Down-positive speed towards the target height; 0 without a usable altitude."""
+        if telemetry is None or not math.isfinite(telemetry.altitude):
+            return 0.0
+        c = self.config
+        up_error = self.target_altitude(d_gov) - telemetry.altitude
+        vz = _clamp(-c.kp_alt * up_error, -c.max_vz, c.max_vz)
+        return _clamp(_slew(vz, self._last.vz, step), -c.max_vz, c.max_vz)
+
+    def _forward_speed(self, telemetry: Telemetry | None) -> float:
+        """The drone's forward (body x) speed: telemetry's NED velocity rotated by yaw, else the last command."""
+        if telemetry is not None:
+            vn, ve = telemetry.velocity[0], telemetry.velocity[1]
+            yaw = telemetry.yaw
+            if math.isfinite(vn) and math.isfinite(ve) and math.isfinite(yaw):
+                return vn * math.cos(yaw) + ve * math.sin(yaw)
+        return self._last.vx
+
+    def _emit(self, cmd: VelocityCommand, hard_stop: bool = False) -> VelocityCommand:
+        if hard_stop:
+            self._integral = 0.0
+        self._last = cmd
+        return cmd

@@ -1,0 +1,315 @@
+"""VIP distance filter: constant-velocity Kalman filter on (d, d_dot) built on filterpy.
+
+One filter state, one update per VIP measurement source (Regression, Neo, Geometric) with
+its own noise, chi-square gating, predict-only coasting and a `nearest` distance that
+governs every d_min rule (DESIGN.md, Control).
+
+Timestamps: every source of one frame carries the frame's capture time, so a measurement
+at the filter's current time is applied with dt = 0; a measurement older than the filter
+time (out of order) or a second one of the same source at the same time (duplicate) is
+rejected and counted. The filter never predicts with a negative dt.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from typing import Iterable, Mapping
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from neo_flight.config import FilterConfig
+from neo_flight.errors import InvalidInputError
+from neo_flight.types import VIP_SOURCES, VipMeasurement, VipTrack
+
+__all__ = ["VipFilter", "REJECT_REASONS", "process_noise"]
+
+log = logging.getLogger(__name__)
+
+#: Why a measurement can be rejected (the second half of each `rejected` key).
+REJECT_REASONS = (
+    "non_finite",  # NaN/inf distance
+    "negative",  # distance <= 0
+    "bad_time",  # NaN/inf timestamp
+    "bad_variance",  # variance given but not finite and > 0
+    "out_of_order",  # older than the filter time
+    "duplicate",  # same source twice at one timestamp
+    "gate",  # outside the chi-square gate
+    "not_vip",  # cannot initialise / re-initialise on someone who is not the identified VIP
+)
+
+_H = np.array([[1.0, 0.0]])
+
+
+def process_noise(dt: float, accel_psd: float) -> np.ndarray:
+    """Discretised continuous white-acceleration noise for (d, d_dot) over dt.
+
+    Same matrix as filterpy.common.Q_continuous_white_noise(2, dt, accel_psd), written out
+    because that helper builds it through block_diag, which costs more than the update itself.
+    """
+    dt2 = dt * dt
+    return accel_psd * np.array([[dt2 * dt / 3.0, dt2 / 2.0], [dt2 / 2.0, dt]])
+
+
+class VipFilter:
+    """Kalman filter of the drone-to-VIP distance with per-source noise and gating.
+
+    `nearest` (see `track`) is the smallest credible recent reading among the sources: the
+    latest reading of each source within `nearest_window_s`, moved to the query time with the
+    filter's rate, that is not below `nearest_floor_ratio` x the filtered distance. Readings the
+    gate rejected still count there when they are closer than the filter, because a bent or
+    seated VIP makes the box sources (and so the fused value) read too far while Neo reads
+    near; only implausibly small readings (below the floor) are ignored. Readings passed with
+    is_vip=False count too (conservative: the d_min rules then keep clear of them as well).
+    """
+
+    def __init__(self, config: FilterConfig | None = None) -> None:
+        self.config = config or FilterConfig()
+        self._variances = {
+            "regression": self.config.variance_regression,
+            "neo": self.config.variance_neo,
+            "geometric": self.config.variance_geometric,
+        }
+        self.rejected: Counter[str] = Counter()
+        self.accepted: Counter[str] = Counter()
+        self.reinits = 0
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        """Forget the track (counters are kept; `clear_counters` drops them)."""
+        self._kf = KalmanFilter(dim_x=2, dim_z=1)
+        self._kf.H = _H.copy()
+        self._initialised = False
+        self._t: float | None = None
+        self._last_accept_t: float | None = None
+        self._last_t_by_source: dict[str, float] = {}
+        self._consecutive_rejects: dict[str, int] = {}
+        #: source -> (t, distance) of its latest credible-candidate reading (for `nearest`).
+        self._recent: dict[str, tuple[float, float]] = {}
+        self._bearing = 0.0
+
+    def clear_counters(self) -> None:
+        self.rejected.clear()
+        self.accepted.clear()
+        self.reinits = 0
+
+    @property
+    def initialised(self) -> bool:
+        return self._initialised
+
+    @property
+    def time(self) -> float | None:
+        """The filter's current time (last predict or update), None before the first."""
+        return self._t
+
+    def rejected_by_source(self) -> dict[str, int]:
+        out: Counter[str] = Counter()
+        for key, n in self.rejected.items():
+            out[key.split(":", 1)[0]] += n
+        return dict(out)
+
+    def rejected_by_reason(self) -> dict[str, int]:
+        out: Counter[str] = Counter()
+        for key, n in self.rejected.items():
+            out[key.split(":", 1)[1]] += n
+        return dict(out)
+
+    # ------------------------------------------------------------------ filter steps
+
+    def predict(self, t: float) -> None:
+        """Advance the state to time t; an earlier or equal t changes nothing (never dt < 0)."""
+        t = float(t)
+        if not math.isfinite(t) or not self._initialised or self._t is None:
+            return
+        dt = t - self._t
+        if dt <= 0.0:
+            return
+        self._kf.predict(F=np.array([[1.0, dt], [0.0, 1.0]]), Q=process_noise(dt, self.config.accel_psd))
+        self._t = t
+
+    def update(
+        self,
+        t: float,
+        distance: float,
+        source: str,
+        variance: float | None = None,
+        *,
+        is_vip: bool = True,
+    ) -> bool:
+        """Apply one measurement of `source` taken at t; returns True when it was accepted.
+
+        Bad values, stale or duplicate timestamps and gated outliers are counted in
+        `rejected[f"{source}:{reason}"]` and dropped. Unknown sources raise InvalidInputError
+        (a wiring mistake, not a flight condition).
+        """
+        if source not in self._variances:
+            raise InvalidInputError(f"unknown VIP measurement source {source!r}; expected one of {VIP_SOURCES}")
+        try:
+            t = float(t)
+            z = float(distance)
+        except (TypeError, ValueError):
+            return self._reject(source, "non_finite")
+        if not math.isfinite(t):
+            return self._reject(source, "bad_time")
+        if not math.isfinite(z):
+            return self._reject(source, "non_finite")
+        if z <= 0.0:
+            return self._reject(source, "negative")
+        if variance is None:
+            r = self._variances[source]
+        else:
+            try:
+                r = float(variance)
+            except (TypeError, ValueError):
+                return self._reject(source, "bad_variance")
+            if not (math.isfinite(r) and r > 0.0):
+                return self._reject(source, "bad_variance")
+        if self._t is not None and t < self._t:
+            return self._reject(source, "out_of_order")
+        last = self._last_t_by_source.get(source)
+        if last is not None and t <= last:
+            return self._reject(source, "duplicate")
+        self._last_t_by_source[source] = t
+
+        if not self._initialised or self._status_at(t) == "lost":
+            if not is_vip:
+                return self._reject(source, "not_vip")
+            self._initialise(t, z, r)
+            self.accepted[source] += 1
+            self._remember(source, t, z)
+            return True
+
+        self.predict(t)
+        x = self._kf.x
+        p = self._kf.P
+        innovation = z - x[0, 0]
+        s = p[0, 0] + r
+        if innovation * innovation > self.config.gate_chi2 * s:
+            # Remember closer-than-filter readings for `nearest` (see class docstring).
+            if innovation < 0.0:
+                self._remember(source, t, z)
+            # Only the identified VIP's readings build up to a re-initialisation: a stranger
+            # in view must never pull the track over to themselves.
+            if is_vip:
+                self._consecutive_rejects[source] = self._consecutive_rejects.get(source, 0) + 1
+                if self._all_sources_persistently_rejected():
+                    log.info("VIP filter re-initialised on %s = %.2f m after persistent gate rejections", source, z)
+                    self.reinits += 1
+                    self._initialise(t, z, r)
+                    self.accepted[source] += 1
+                    return True
+            return self._reject(source, "gate")
+        self._kf.update(z, R=r)
+        self._consecutive_rejects.clear()
+        self._last_accept_t = t
+        self.accepted[source] += 1
+        self._remember(source, t, z)
+        return True
+
+    def update_measurements(
+        self, t: float, measurements: Iterable[VipMeasurement], *, is_vip: bool = True
+    ) -> VipTrack:
+        """Apply every source of one frame (time t), set the VIP bearing, return the track at t.
+
+        Measurements flagged `reliable=False` (bent, seated, truncated box) are fused with their
+        variance scaled by `unreliable_variance_scale`; they still count for `nearest`.
+        """
+        bearings = []
+        for m in measurements:
+            var = m.variance
+            if not m.reliable:
+                base = var if var is not None else self._variances.get(m.source, 1.0)
+                var = base * self.config.unreliable_variance_scale
+            accepted = self.update(m.t, m.distance, m.source, var, is_vip=is_vip)
+            if accepted and math.isfinite(m.bearing):
+                bearings.append(float(m.bearing))
+        if bearings:
+            self._bearing = float(np.median(bearings))
+        # track(t), not predict(t): the filter stays at the measurement time, so a later frame
+        # whose capture time precedes t is not rejected as out of order.
+        return self.track(t)
+
+    # ------------------------------------------------------------------ output
+
+    def track(self, t: float | None = None) -> VipTrack:
+        """The track predicted to time t (default: filter time) without changing the filter."""
+        snapshot = dict(self.rejected)
+        if not self._initialised or self._t is None:
+            tt = float(t) if t is not None else (self._t if self._t is not None else 0.0)
+            return VipTrack(tt, math.nan, 0.0, math.inf, "lost", math.inf, None, self._bearing, snapshot)
+        x = self._kf.x[:, 0]
+        p = self._kf.P
+        tq = self._t if t is None or not math.isfinite(float(t)) else max(float(t), self._t)
+        dt = tq - self._t
+        if dt > 0.0:
+            f = np.array([[1.0, dt], [0.0, 1.0]])
+            x = f @ x
+            p = f @ p @ f.T + process_noise(dt, self.config.accel_psd)
+        d, rate, var = float(x[0]), float(x[1]), float(p[0, 0])
+        age = tq - self._last_accept_t if self._last_accept_t is not None else math.inf
+        status = self._status(age, var)
+        return VipTrack(tq, d, rate, var, status, age, self._nearest(tq, d, rate), self._bearing, snapshot)
+
+    # ------------------------------------------------------------------ internals
+
+    def _status(self, age: float, variance: float) -> str:
+        if age > self.config.t_lost or variance > self.config.max_variance:
+            return "lost"
+        if age > self.config.t_coast:
+            return "coasting"
+        return "tracking"
+
+    def _status_at(self, t: float) -> str:
+        """Status the track would have at t >= filter time (cheap: no VipTrack built)."""
+        if not self._initialised or self._t is None or self._last_accept_t is None:
+            return "lost"
+        dt = max(0.0, t - self._t)
+        p = self._kf.P
+        var = p[0, 0] + 2.0 * dt * p[0, 1] + dt * dt * p[1, 1] + self.config.accel_psd * dt**3 / 3.0
+        return self._status(t - self._last_accept_t, float(var))
+
+    def _initialise(self, t: float, z: float, r: float) -> None:
+        self._kf.x = np.array([[z], [0.0]])
+        self._kf.P = np.array([[r, 0.0], [0.0, self.config.initial_rate_variance]])
+        self._initialised = True
+        self._t = t
+        self._last_accept_t = t
+        self._consecutive_rejects.clear()
+        # Readings from before a (re)initialisation describe another state of affairs.
+        self._recent = {k: v for k, v in self._recent.items() if v[0] >= t}
+
+    def _all_sources_persistently_rejected(self) -> bool:
+        # "Every source" = every source that has reported since the last accepted update;
+        # a source that is not running (e.g. Neo disabled) cannot veto a re-initialisation.
+        counts = self._consecutive_rejects.values()
+        return bool(counts) and min(counts) >= self.config.reinit_after
+
+    def _remember(self, source: str, t: float, z: float) -> None:
+        self._recent[source] = (t, z)
+
+    def _nearest(self, t: float, d: float, rate: float) -> float | None:
+        floor = self.config.nearest_floor_ratio * d
+        best: float | None = None
+        for t_i, z in self._recent.values():
+            age = t - t_i
+            if age > self.config.nearest_window_s or age < 0.0:
+                continue
+            # Move the reading to the query time with the filtered rate of change.
+            z_now = z + rate * age
+            if z_now < floor:
+                continue
+            if best is None or z_now < best:
+                best = z_now
+        return best
+
+    def _reject(self, source: str, reason: str) -> bool:
+        self.rejected[f"{source}:{reason}"] += 1
+        log.debug("VIP %s measurement rejected: %s", source, reason)
+        return False
+
+    def counters(self) -> Mapping[str, int]:
+        """All rejection counters, `source:reason` -> count."""
+        return dict(self.rejected)
