@@ -154,7 +154,7 @@ class EstimationConfig:
         "lt", choices=("center", "five_point_uniform", "five_point_center_weighted", "disc", "ring", "lt", "median", "mean")
     )
     percentile: float = F(10.0, lo=0.0, hi=100.0, lo_open=True)
-    stride: int = F(1, lo=1)
+    stride: int = F(2, lo=1, doc="pixel sampling stride inside boxes (DESIGN: stride-2 sample + partition)")
     class_heights: dict[str, float] = F(factory=dict)
     recalibration: RecalibrationConfig = F(factory=RecalibrationConfig)
     blur_threshold: float = F(15.0, lo=0.0)

@@ -57,7 +57,7 @@ estimation:
   neo_s: null
   normalization: lt      # center | five_point_uniform | five_point_center_weighted | disc | ring | lt | median | mean
   percentile: 10.0       # LT: mean of the nearest percentile of the box's scores
-  stride: 1              # pixel sampling stride inside boxes
+  stride: 2              # pixel sampling stride inside boxes (every 2nd row and column)
   class_heights: {}      # overrides of the Geometric class-height table, m
   recalibration:         # paper Algorithm 1
     enabled: true

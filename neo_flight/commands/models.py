@@ -1,0 +1,56 @@
+"""`neo-flight models check FILE`: load a model, print its I/O and metadata and the layout it fits."""
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("models", help="inspect perception model files")
+    msub = p.add_subparsers(dest="models_command", metavar="ACTION", required=True)
+    c = msub.add_parser("check", help="load an ONNX model and say which known layout it fits")
+    c.add_argument("file", help="ONNX model file")
+    c.add_argument("--kind", choices=("auto", "detector", "monodepth2", "midas"), default="auto",
+                   help="what the model should be (default: try every known layout)")
+    c.set_defaults(func=_check)
+
+
+def _check(args: argparse.Namespace) -> int:
+    from neo_flight.errors import ModelError
+    from neo_flight.perception.onnx_session import create_session, model_info
+
+    info = model_info(create_session(args.file), args.file)  # ModelError for a missing/unreadable file
+    print(f"{args.file}")
+    print(f"  producer: {info.producer or '?'}")
+    for t in info.inputs:
+        print(f"  input   {t.describe()}")
+    for t in info.outputs:
+        print(f"  output  {t.describe()}")
+    for k, v in info.metadata.items():
+        print(f"  meta    {k} = {v if len(v) <= 120 else v[:117] + '...'}")
+    fits, why = [], []
+    if args.kind in ("auto", "detector"):
+        from neo_flight.perception.yolo import OnnxYoloDetector
+
+        try:
+            d = OnnxYoloDetector(args.file)
+            fits.append(f"detector layout {d.layout} ({d.num_classes} classes, input {d.input_w}x{d.input_h})")
+        except ModelError as exc:
+            why.append(f"detector: {exc}")
+    for kind in ("monodepth2", "midas"):
+        if args.kind not in ("auto", kind):
+            continue
+        from neo_flight.perception.depth import OnnxDepthModel
+
+        try:
+            m = OnnxDepthModel(args.file, kind=kind)
+            fits.append(f"depth model usable as {kind} (input {m.input_w}x{m.input_h})")
+        except ModelError as exc:
+            why.append(f"{kind}: {exc}")
+    if fits:
+        for f in fits:
+            print(f"  fits    {f}")
+        return 0
+    print("  fits no known layout:")
+    for w in why:
+        print(f"    - {w}")
+    return 1

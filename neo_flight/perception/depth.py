@@ -1,0 +1,131 @@
+"""Monocular depth networks on onnxruntime: Monodepth2 and MiDaS-style conventions.
+
+`infer(frame)` returns a `DepthMap` at the network's resolution with the frame size it maps to
+(the frame is stretched to the input size, no letterbox, so `DepthMap.to_map` is exact).
+`raw` keeps the network's output; `scores` is the depth-like score the paper calibrates
+(larger = farther):
+
+- monodepth2: RGB in [0, 1]; the sigmoid disparity goes through Monodepth2's own
+  `disp_to_depth` (min/max depth, 0.1 and 100 m by default): depth = 1 / (1/max + (1/min - 1/max) * disp).
+- midas: ImageNet-normalised RGB; the output is relative inverse depth with an unknown scale and
+  shift, and scores are its reciprocal. Because of that unknown shift, the paper's linear
+  calibration d = m * score + s is only an approximation for MiDaS-style models.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from neo_flight.errors import ModelError
+from neo_flight.perception.letterbox import Letterbox, as_bgr_image
+from neo_flight.perception.onnx_session import create_session, model_info, static_dim
+from neo_flight.types import DepthMap
+
+__all__ = ["OnnxDepthModel", "disp_to_depth", "DEPTH_KINDS"]
+
+DEPTH_KINDS = ("monodepth2", "midas")
+#: Input (w, h) used when the model's input is dynamic and no size is given (paper: 1024x320).
+_DEFAULT_SIZE = {"monodepth2": (1024, 320), "midas": (384, 384)}
+_IMAGENET_MEAN = (0.485, 0.456, 0.406)
+_IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def disp_to_depth(disp: np.ndarray, min_depth: float, max_depth: float) -> np.ndarray:
+    """Monodepth2's sigmoid disparity -> depth (its `layers.disp_to_depth`), float32."""
+    min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
+    scaled = min_disp + (max_disp - min_disp) * disp.astype(np.float32, copy=False)
+    return np.reciprocal(scaled, dtype=np.float32)
+
+
+class OnnxDepthModel:
+    """A depth network; `infer(frame) -> DepthMap`. input_size (w, h) only for dynamic inputs."""
+
+    def __init__(self, model_path: str | Path, *, kind: str = "monodepth2",
+                 input_size: tuple[int, int] | None = None, min_depth: float = 0.1, max_depth: float = 100.0,
+                 providers: Sequence[str] | None = None, threads: int | None = None,
+                 inverse_eps: float = 1e-6) -> None:
+        if kind not in DEPTH_KINDS:
+            raise ModelError(f"depth kind must be one of {DEPTH_KINDS}, got {kind!r}")
+        if not 0 < min_depth < max_depth:
+            raise ModelError(f"depth range needs 0 < min_depth < max_depth, got {min_depth}, {max_depth}")
+        self.path, self.kind = Path(model_path), kind
+        self.min_depth, self.max_depth, self.inverse_eps = float(min_depth), float(max_depth), float(inverse_eps)
+        self.session = create_session(self.path, providers=providers, threads=threads)
+        self.info = model_info(self.session, self.path)
+        inp = self.info.inputs[0] if self.info.inputs else None
+        if inp is None or len(self.info.inputs) != 1 or len(inp.shape) != 4 or static_dim(inp.shape[1]) not in (3, None):
+            got = [i.describe() for i in self.info.inputs]
+            raise ModelError(f"{self.path}: expected one NCHW image input [1, 3, H, W] for a {kind} depth model, got {got}")
+        self.input_name = inp.name
+        # Monodepth2 exports of the depth decoder may expose several scales: ("disp", 0) is the first output.
+        self.output_name = self.info.outputs[0].name
+        dw, dh = input_size or _DEFAULT_SIZE[kind]
+        self.input_w = static_dim(inp.shape[3]) or int(dw)
+        self.input_h = static_dim(inp.shape[2]) or int(dh)
+        if input_size is not None and (self.input_w, self.input_h) != tuple(input_size):
+            raise ModelError(f"{self.path}: input_size {tuple(input_size)} does not match the model's static input "
+                             f"{self.input_w}x{self.input_h}")
+        if kind == "monodepth2":
+            self._pre = Letterbox(self.input_w, self.input_h, mode="stretch", rgb=True, scale=1 / 255.0)
+        else:
+            self._pre = Letterbox(self.input_w, self.input_h, mode="stretch", rgb=True, scale=1 / 255.0,
+                                  mean=_IMAGENET_MEAN, std=_IMAGENET_STD)
+        self._check_output(self._probe())
+        self.last_timings: dict[str, float] = {}
+
+    def _probe(self) -> np.ndarray:
+        x = np.zeros((1, 3, self.input_h, self.input_w), np.float32)
+        try:
+            return self.session.run([self.output_name], {self.input_name: x})[0]
+        except Exception as exc:
+            raise ModelError(f"{self.path}: a test run at input {self.input_w}x{self.input_h} failed: {exc}") from exc
+
+    def _check_output(self, out: np.ndarray) -> np.ndarray:
+        """The 2-D map of an output of shape [1, 1, H, W], [1, H, W] or [H, W]."""
+        shape = out.shape
+        if out.ndim == 4 and shape[0] == 1 and shape[1] == 1:
+            m = out[0, 0]
+        elif out.ndim == 3 and shape[0] == 1:
+            m = out[0]
+        elif out.ndim == 2:
+            m = out
+        else:
+            raise ModelError(f"{self.path}: a {self.kind} depth output must be [1, 1, H, W] or [1, H, W], got {list(shape)}")
+        # A depth map covers the input at (nearly) its resolution and aspect; a detector head does not.
+        ratio = (m.shape[1] / m.shape[0]) / (self.input_w / self.input_h)
+        if m.shape[0] * m.shape[1] * 64 < self.input_w * self.input_h or not 0.5 <= ratio <= 2.0:
+            raise ModelError(f"{self.path}: depth output {list(shape)} is not a map of the "
+                             f"{self.input_w}x{self.input_h} input: expected [1, 1, H, W] or [1, H, W] at about "
+                             f"the input's size and aspect")
+        return m
+
+    def preprocess(self, frame: Any) -> tuple[np.ndarray, tuple[int, int]]:
+        image = as_bgr_image(frame)
+        blob, meta = self._pre(image)
+        return blob, (meta.frame_width, meta.frame_height)
+
+    def infer_blob(self, blob: np.ndarray) -> np.ndarray:
+        return self.session.run([self.output_name], {self.input_name: blob})[0]
+
+    def postprocess(self, out: np.ndarray, frame_size: tuple[int, int]) -> DepthMap:
+        raw = np.array(self._check_output(out), dtype=np.float32, copy=True)  # own it: ort may reuse buffers
+        if self.kind == "monodepth2":
+            scores = disp_to_depth(raw, self.min_depth, self.max_depth)
+        else:
+            scores = np.reciprocal(np.maximum(raw, self.inverse_eps), dtype=np.float32)
+        return DepthMap(scores=scores, raw=raw, frame_width=frame_size[0], frame_height=frame_size[1])
+
+    def infer(self, frame: Any) -> DepthMap:
+        """The depth map of a `Frame` or BGR ndarray."""
+        t0 = time.perf_counter()
+        blob, size = self.preprocess(frame)
+        t1 = time.perf_counter()
+        out = self.infer_blob(blob)
+        t2 = time.perf_counter()
+        dm = self.postprocess(out, size)
+        t3 = time.perf_counter()
+        self.last_timings = {"preprocess": t1 - t0, "inference": t2 - t1, "postprocess": t3 - t2}
+        return dm

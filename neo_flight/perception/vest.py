@@ -1,0 +1,147 @@
+"""The VIP's high-visibility vest found by colour: no weights, so the stack runs on a fresh machine.
+
+HSV thresholds (fluorescent yellow and orange by default) -> morphology (open removes specks, a
+tall close bridges the vest's horizontal reflective stripes) -> every connected blob that passes
+the area, fill and aspect checks, ranked by a score, not just the largest.
+
+Tuning: `neo-flight tune-vest IMAGE --box x1,y1,x2,y2 --out vest.yaml` reads the vest's pixels in a
+sample frame and writes ranges around their hue/saturation/value percentiles.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+
+from neo_flight.config import VestConfig
+from neo_flight.perception.letterbox import as_bgr_image
+from neo_flight.types import Box, Detection
+
+__all__ = ["VestDetector", "VEST_CLASS", "hsv_ranges_from_pixels"]
+
+#: class_name of every vest detection (is_vip=True).
+VEST_CLASS = "vip_vest"
+
+
+class VestDetector:
+    """`detect(frame) -> list[Detection]`: vest candidates, best first, in frame pixels."""
+
+    def __init__(self, config: VestConfig | None = None) -> None:
+        self.config = config or VestConfig()
+        c = self.config
+        self._ranges = [(np.array(r[:3], np.uint8), np.array(r[3:], np.uint8)) for r in c.hsv_ranges]
+
+    def _scale(self, w: int) -> float:
+        return min(1.0, self.config.max_width_px / float(w))
+
+    def mask(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """(cleaned mask, HSV image, scale) at the processing scale."""
+        c = self.config
+        s = self._scale(image.shape[1])
+        small = image if s == 1.0 else cv2.resize(image, (max(1, round(image.shape[1] * s)),
+                                                           max(1, round(image.shape[0] * s))),
+                                                  interpolation=cv2.INTER_LINEAR)
+        hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+        mask = None
+        for lo, hi in self._ranges:
+            m = cv2.inRange(hsv, lo, hi)
+            mask = m if mask is None else cv2.bitwise_or(mask, m)
+        if mask is None:
+            mask = np.zeros(hsv.shape[:2], np.uint8)
+        k = max(1, int(round(c.morph_kernel_px * s))) | 1  # odd: an even kernel shifts the mask
+        if k > 1:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+            # Tall closing kernel: bridges horizontal reflective stripes without merging side-by-side clutter.
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (k, 3 * k)))
+        return mask, hsv, s
+
+    def detect(self, frame: Any) -> list[Detection]:
+        image = as_bgr_image(frame)
+        c = self.config
+        H, W = image.shape[:2]
+        mask, hsv, s = self.mask(image)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        min_area = c.min_area_px * s * s
+        mh, mw = mask.shape
+        groups = _merge_stripes([(int(st[0]), int(st[1]), int(st[2]), int(st[3]), int(st[4]), [i])
+                                 for i, st in enumerate(stats) if i > 0 and st[4] >= 0.25 * min_area])
+        out: list[tuple[float, Detection]] = []
+        for x, y, w, h, area, ids in groups:
+            if area < min_area or min(w, h) < max(2.0, c.min_side_px * s):
+                continue
+            fill = area / float(w * h)
+            if fill < c.min_fill:
+                continue
+            aspect = h / float(w)
+            at_edge = x <= 0 or y <= 0 or x + w >= mw or y + h >= mh
+            # A vest cut by the frame edge keeps its colour but not its shape: widen the aspect window.
+            lo, hi = (c.aspect_min / 3.0, c.aspect_max * 3.0) if at_edge else (c.aspect_min, c.aspect_max)
+            if not lo <= aspect <= hi:
+                continue
+            sub = labels[y:y + h, x:x + w]
+            region = sub == ids[0] if len(ids) == 1 else np.isin(sub, ids)
+            third = max(1, h // 3)
+            top, bottom = float(region[:third].mean()), float(region[-third:].mean())
+            if min(top, bottom) < c.min_taper * max(top, bottom):
+                continue  # tapered like a traffic cone, not a torso
+            sat = float(hsv[y:y + h, x:x + w, 1][region].mean()) / 255.0
+            # Score in [0, 1]: compact, saturated, and not tiny.
+            size = min(1.0, math.sqrt(area / max(min_area, 1.0)) / 4.0)
+            score = fill * (0.5 + 0.5 * sat) * (0.5 + 0.5 * size)
+            box = Box(x / s, y / s, min(W, (x + w) / s), min(H, (y + h) / s))
+            out.append((score, Detection(box, VEST_CLASS, float(score), is_vip=True)))
+        out.sort(key=lambda t: -t[0])
+        return [d for _, d in out[: c.max_candidates]]
+
+
+def _merge_stripes(blobs: list[tuple[int, int, int, int, int, list[int]]]
+                   ) -> list[tuple[int, int, int, int, int, list[int]]]:
+    """Join blobs stacked above each other with a small gap: a vest cut by its reflective stripes."""
+    blobs = list(blobs)
+    merged = True
+    while merged and len(blobs) > 1:
+        merged = False
+        for i in range(len(blobs)):
+            for j in range(i + 1, len(blobs)):
+                a, b = blobs[i], blobs[j]
+                ox = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
+                ux = max(a[0] + a[2], b[0] + b[2]) - min(a[0], b[0])
+                gap = max(a[1], b[1]) - min(a[1] + a[3], b[1] + b[3])
+                if ox >= 0.7 * ux and gap <= 0.35 * max(a[3], b[3]):
+                    x1, y1 = min(a[0], b[0]), min(a[1], b[1])
+                    x2, y2 = max(a[0] + a[2], b[0] + b[2]), max(a[1] + a[3], b[1] + b[3])
+                    blobs[i] = (x1, y1, x2 - x1, y2 - y1, a[4] + b[4], a[5] + b[5])
+                    del blobs[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return blobs
+
+
+def hsv_ranges_from_pixels(bgr_pixels: np.ndarray, *, hue_margin: int = 4, low_pct: float = 5.0,
+                           sat_floor: int = 60, val_floor: int = 60) -> list[list[int]]:
+    """An HSV range [h_lo, s_lo, v_lo, h_hi, s_hi, v_hi] around sample vest pixels (Nx3 BGR uint8).
+
+    Hue: the 5th..95th percentile widened by `hue_margin`; saturation/value: from the low
+    percentile (minus a margin for darker light) up to 255. Hues that wrap past 179 (reds) give two
+    ranges.
+    """
+    px = np.asarray(bgr_pixels, np.uint8).reshape(-1, 1, 3)
+    hsv = cv2.cvtColor(px, cv2.COLOR_BGR2HSV).reshape(-1, 3).astype(float)
+    h, s, v = hsv[:, 0], hsv[:, 1], hsv[:, 2]
+    # Keep only saturated pixels: the reflective stripes and shadows are not the vest's colour.
+    colourful = s >= max(sat_floor, np.percentile(s, 25) * 0.8)
+    if colourful.sum() >= 10:
+        h, s, v = h[colourful], s[colourful], v[colourful]
+    h_lo = int(np.floor(np.percentile(h, low_pct))) - hue_margin
+    h_hi = int(np.ceil(np.percentile(h, 100 - low_pct))) + hue_margin
+    s_lo = int(max(sat_floor, np.percentile(s, low_pct) * 0.8))
+    v_lo = int(max(val_floor, np.percentile(v, low_pct) * 0.6))
+    if h_lo < 0:
+        return [[0, s_lo, v_lo, h_hi, 255, 255], [180 + h_lo, s_lo, v_lo, 179, 255, 255]]
+    if h_hi > 179:
+        return [[h_lo, s_lo, v_lo, 179, 255, 255], [0, s_lo, v_lo, h_hi - 180, 255, 255]]
+    return [[h_lo, s_lo, v_lo, h_hi, 255, 255]]
