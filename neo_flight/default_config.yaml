@@ -45,6 +45,10 @@ vest:                    # hazard-vest colour thresholds, OpenCV HSV (H 0-179, S
   aspect_max: 3.0
   morph_kernel_px: 5
   vest_height_m: 0.63    # the paper's vest
+  max_width_px: 640      # vest search runs on the frame downscaled to at most this width
+  max_candidates: 5      # ranked vest candidates kept per frame
+  min_taper: 0.45        # fill of the emptier end third over the fuller one (rejects cones)
+  min_side_px: 12        # smallest vest box side
 
 estimation:
   calibration_file: null # YAML from `neo-flight calibrate`; overrides the numbers below

@@ -90,3 +90,23 @@ def test_config_check_cli(tmp_path):
                         capture_output=True, text=True)
     assert no.returncode == 1
     assert "2 problem(s)" in no.stdout and "follow.d_max" in no.stdout and "camera.fps" in no.stdout
+
+
+def _missing_keys(cls, data, path=""):
+    import dataclasses
+    import typing
+
+    out = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        where = f"{path}{f.name}"
+        if not isinstance(data, dict) or f.name not in data:
+            out.append(where)
+        elif dataclasses.is_dataclass(hints[f.name]):
+            out += _missing_keys(hints[f.name], data[f.name], where + ".")
+    return out
+
+
+def test_shipped_default_config_documents_every_key():
+    data = yaml.safe_load(default_config_path().read_text())
+    assert _missing_keys(FlightConfig, data) == []
