@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from controllers.follow import FollowController
 from controllers.kalman import VipFilter
-from neo_flight.config import FlightConfig
+from neo_flight.config import FlightConfig, LinkConfig
 from neo_flight.errors import LinkError, NeoFlightError
 from neo_flight.geometry import camera_intrinsics
 from neo_flight.recorder import FlightRecorder
@@ -26,7 +26,7 @@ from safety.cues import CuePolicy
 from safety.supervisor import Supervisor
 from safety.zones import HazardZones
 
-__all__ = ["FollowMission", "StepResult", "MissionSummary"]
+__all__ = ["FollowMission", "StepResult", "MissionSummary", "make_link", "make_perception", "make_cue_sinks"]
 
 log = logging.getLogger(__name__)
 
@@ -201,7 +201,7 @@ class FollowMission:
             return list(self.zones.current()) if hasattr(self.zones, "current") else [], None
         method = self.config.safety.zones.method
         vip = _pick(scene.vip_estimates, method)
-        obstacles = [o for o in scene.obstacles if o.method == method]
+        obstacles = _preferred(scene.obstacles, method)
         try:
             update = self.zones.update(t, vip, obstacles)
         except Exception as exc:
@@ -396,6 +396,16 @@ def _pick(estimates: Sequence[ObjectEstimate], method: str) -> ObjectEstimate | 
     return estimates[0] if estimates else None
 
 
+def _preferred(estimates: Sequence[ObjectEstimate], method: str) -> list[ObjectEstimate]:
+    """One estimate per detected obstacle: the configured method's, else the first other one."""
+    chosen: dict[int, ObjectEstimate] = {}
+    for e in estimates:
+        key = id(e.detection)
+        if key not in chosen or (e.method == method and chosen[key].method != method):
+            chosen[key] = e
+    return list(chosen.values())
+
+
 def _est(e: ObjectEstimate) -> dict:
     d = e.detection
     return {
@@ -410,3 +420,31 @@ def _est(e: ObjectEstimate) -> dict:
         "is_vip": d.is_vip,
         "extrapolated": e.extrapolated,
     }
+
+
+# ---------------------------------------------------------------------- wiring for real flights
+def make_link(cfg: LinkConfig, **overrides: Any) -> Any:
+    """The configured flight link, not yet connected."""
+    if cfg.kind == "tello":
+        from drivers.tello import TelloLink
+
+        return TelloLink(cfg.tello_host, cfg.tello_command_port, cfg.tello_state_port, cfg.tello_bind_host,
+                         command_expiry=cfg.command_expiry_s, stream_hz=cfg.stream_hz, **overrides)
+    from drivers.mavlink import MavlinkLink
+
+    return MavlinkLink.from_config(cfg, **overrides)
+
+
+def make_perception(cfg: FlightConfig, **kw: Any) -> Any:
+    """Perception with the configured networks (or the vest detector alone) and calibration."""
+    from neo_flight.pipeline import Perception
+
+    return Perception(cfg, calibration=cfg.estimation.calibration_file, **kw)
+
+
+def make_cue_sinks(cfg: FlightConfig, link: Any = None) -> list:
+    """Log, speech/tone and (when enabled) ground-station text sinks."""
+    from safety.cues import default_sinks
+
+    send_text = link.send_text if (link is not None and cfg.safety.cues.gcs_text) else None
+    return [default_sinks(cfg.safety.cues, send_text=send_text)]
