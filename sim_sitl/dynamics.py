@@ -166,6 +166,10 @@ class MulticopterModel:
         self._wind = (0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ inputs
+    def sag_battery(self, drop_pct: float) -> None:
+        """Lose `drop_pct` percentage points of battery at once (a cell sagging under load)."""
+        self._battery = max(0.0, self._battery - max(0.0, _num("drop_pct", drop_pct)))
+
     @property
     def wind(self) -> tuple[float, float, float]:
         """Wind (air velocity over ground), NED m/s."""

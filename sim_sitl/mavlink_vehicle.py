@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+import random
 import os
 import threading
 import time
@@ -43,6 +44,7 @@ class VehicleStats:
     bad_signature: int = 0
     not_for_us: int = 0
     setpoints: int = 0
+    dropped_loss: int = 0
     ignored_setpoints: int = 0
     dropped_blackout: int = 0
     commands: dict[str, int] = field(default_factory=dict)
@@ -106,6 +108,7 @@ class MavlinkVehicle:
         self._armed_idle_since: float | None = None
         self._rtl_landing = False
         self._blackout_until = -math.inf
+        self._loss: tuple[float, float, str, random.Random] | None = None
         self._rates: dict[str, float] = dict(_DEFAULT_RATES)
         self._next_due: dict[str, float] = {}
         self._next_hb = 0.0
@@ -152,12 +155,29 @@ class MavlinkVehicle:
         with self._lock:
             self._enter_mode(name.upper(), reason="RC")
 
-    def inject_fault(self, kind: str, duration: float = 1.0) -> None:
-        """Faults: "blackout" drops every packet in and out for `duration` simulated seconds."""
-        if kind != "blackout":
-            raise InvalidInputError(f"unknown fault {kind!r}; known: blackout")
+    def inject_fault(self, kind: str, duration: float = 1.0, *, rate: float = 0.0,
+                     direction: str = "both", seed: int = 0) -> None:
+        """Faults: "blackout" drops every packet in and out for `duration` simulated seconds;
+        "packet_loss" drops each datagram with probability `rate` (seeded) in `direction`."""
         with self._lock:
-            self._blackout_until = self._t + float(duration)
+            if kind == "blackout":
+                self._blackout_until = self._t + float(duration)
+            elif kind == "packet_loss":
+                if not 0.0 <= rate <= 1.0 or direction not in ("uplink", "downlink", "both"):
+                    raise InvalidInputError(f"packet_loss needs rate in [0, 1] and a direction, got {rate}, {direction!r}")
+                self._loss = (self._t + float(duration), float(rate), direction, random.Random(seed))
+            else:
+                raise InvalidInputError(f"unknown fault {kind!r}; known: blackout, packet_loss")
+
+    def _lost(self, way: str) -> bool:
+        """True when the packet-loss fault drops this datagram (way: uplink = to the vehicle)."""
+        if self._loss is None:
+            return False
+        until, rate, direction, rng = self._loss
+        if self._t >= until:
+            self._loss = None
+            return False
+        return direction in (way, "both") and rng.random() < rate
 
     # ------------------------------------------------------------------ I/O
     def _on_sent(self, msg: Any) -> None:
@@ -165,6 +185,9 @@ class MavlinkVehicle:
 
     def _send(self, fn: str, *args: Any) -> None:
         if self._t < self._blackout_until or self._closed:
+            return
+        if self._lost("downlink"):
+            self.stats.dropped_loss += 1
             return
         try:
             getattr(self._conn.mav, fn)(*args)
@@ -190,6 +213,9 @@ class MavlinkVehicle:
                 return
             if self._t < self._blackout_until:
                 self.stats.dropped_blackout += 1
+                continue
+            if self._lost("uplink"):
+                self.stats.dropped_loss += 1
                 continue
             mtype = msg.get_type()
             if mtype == "BAD_DATA":
