@@ -17,7 +17,8 @@ import numpy as np
 
 from neo_flight.errors import InvalidInputError
 
-__all__ = ["FlightRecorder", "read_log", "to_jsonable", "LOG_SCHEMA_VERSION"]
+__all__ = ["FlightRecorder", "read_log", "to_jsonable", "LOG_SCHEMA_VERSION", "FrameSaver", "frame_path",
+           "list_frames", "default_frames_dir"]
 
 log = logging.getLogger(__name__)
 
@@ -108,3 +109,75 @@ def read_log(path: str | Path) -> Iterator[dict[str, Any]]:
                 log.warning("flight log %s: last record truncated, skipped", p)
                 return
             raise InvalidInputError(f"flight log {p} line {i + 1} is not JSON: {exc}") from exc
+
+
+# ---------------------------------------------------------------------- recorded camera frames
+#: Recorded frames are JPEGs named by frame index, so a log record's "frame" finds its image.
+FRAME_NAME = "{index:06d}.jpg"
+
+
+def frame_path(directory: str | Path, index: int) -> Path:
+    """Where frame `index` is (or would be) saved in `directory`."""
+    return Path(directory) / FRAME_NAME.format(index=int(index))
+
+
+def default_frames_dir(log_path: str | Path) -> Path:
+    """The frames folder that belongs to a flight log: `frames/` beside it."""
+    return Path(log_path).parent / "frames"
+
+
+def list_frames(directory: str | Path) -> dict[int, Path]:
+    """Frame index -> image path for the recorded frames in `directory` (JPEG or PNG named by index)."""
+    out: dict[int, Path] = {}
+    d = Path(directory)
+    if not d.is_dir():
+        return out
+    for p in d.iterdir():
+        if p.suffix.lower() in (".jpg", ".jpeg", ".png") and p.stem.isdigit():
+            out[int(p.stem)] = p
+    return dict(sorted(out.items()))
+
+
+class FrameSaver:
+    """Saves every `every`-th camera frame (by frame index) as a JPEG of `quality` into `directory`.
+
+    Meant for the flight loop: a frame that cannot be written is dropped, counted and logged.
+    """
+
+    def __init__(self, directory: str | Path, every: int = 1, quality: int = 85) -> None:
+        if int(every) < 1:
+            raise InvalidInputError(f"FrameSaver every must be >= 1, got {every}")
+        if not 1 <= int(quality) <= 100:
+            raise InvalidInputError(f"FrameSaver JPEG quality must be in 1..100, got {quality}")
+        self.directory = Path(directory)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InvalidInputError(f"cannot create frames folder {self.directory}: {exc.strerror}") from exc
+        self.every = int(every)
+        self.quality = int(quality)
+        self.saved = 0
+        self.failed = 0
+
+    def save(self, index: int, image: np.ndarray | None) -> Path | None:
+        """Write frame `index` if it is due; returns its path, or None (not due, no image, failed)."""
+        if image is None or int(index) % self.every:
+            return None
+        import cv2  # only frame recording needs it
+
+        path = frame_path(self.directory, index)
+        try:
+            ok = cv2.imwrite(str(path), image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        except (cv2.error, TypeError, ValueError) as exc:
+            ok = False
+            log.debug("frame %s not saved: %s", index, exc)
+        if not ok:
+            self.failed += 1
+            log.warning("frame %s could not be saved to %s (%d failed so far)", index, path, self.failed)
+            return None
+        self.saved += 1
+        return path
+
+    def save_frame(self, frame: Any) -> Path | None:
+        """`save` for a `neo_flight.types.Frame` (its index and image)."""
+        return self.save(frame.index, frame.image)

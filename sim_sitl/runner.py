@@ -1,0 +1,541 @@
+"""The closed-loop simulator: world + renderer + simulated perception + vehicle + the real mission.
+
+Lockstep (default): one `SimClock`; the vehicle, the link's heartbeat/streamer/reader and every
+frame are driven from it, and blocking link calls pump the vehicle through `idle`, so the same
+seed gives the same numbers. Real time (`realtime=True`): the vehicle runs in its own thread and
+the mission paces itself on the wall clock.
+
+Scenario time starts when the VIP is told "following" (the mission's first `follow` state): until
+then the VIP stands where the script starts, as a person waiting for the drone would. Scenario
+faults and the scenario's duration count in scenario time; the run also covers take-off before it
+and the landing after it (the runner asks the mission to stop when the scenario ends).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from neo_flight.app import FollowMission
+from neo_flight.config import FlightConfig
+from neo_flight.errors import ScenarioError
+from neo_flight.geometry import camera_intrinsics
+from neo_flight.recorder import FlightRecorder, read_log
+from neo_flight.types import Frame, MonotonicClock, SimClock
+from sim_sitl.dynamics import MulticopterModel, VehicleParams
+from sim_sitl.metrics import compute_metrics
+from sim_sitl.render import DronePose, Renderer, RenderResult
+from sim_sitl.scenario import Scenario, load_scenario
+from sim_sitl.sim_calibration import calibrate_in_sim
+from sim_sitl.sim_perception import SimDepthModel, SimDetector
+from sim_sitl.world import World, WorldState
+
+__all__ = ["RunOptions", "SimRunner", "Progress", "run_scenario"]
+
+log = logging.getLogger(__name__)
+
+#: Physics / link step in lockstep, s.
+PHYSICS_DT = 0.01
+#: After the scenario ends, the mission has this long to land before the run is cut.
+LAND_GRACE_S = 45.0
+#: Without acquisition for this long the run gives up (the mission is stopped and lands).
+ACQUIRE_GIVE_UP_S = 60.0
+#: The drone's propeller radius for collision checks, m.
+DRONE_RADIUS_M = 0.15
+
+
+@dataclass
+class RunOptions:
+    """How to run one scenario (the `neo-flight sim` options)."""
+
+    scenario: str | Path | Scenario = "default"
+    seed: int | None = None
+    out_dir: Path | None = None
+    realtime: bool = False
+    vehicle: str = "builtin"  # builtin | tello | external
+    link_url: str | None = None
+    perception: str = "sim"  # sim | onnx | vest
+    duration: float | None = None
+    video: bool = False
+    plots: bool = True
+    config: FlightConfig | None = None
+    progress: Callable[["Progress"], None] | None = None
+
+
+@dataclass
+class Progress:
+    """Live status for a progress bar."""
+
+    sim_t: float
+    scenario_t: float
+    duration: float
+    state: str
+    vip_distance: float | None
+    true_distance: float | None
+    hazards: int
+    reason: str
+
+
+@dataclass
+class _FaultState:
+    applied: set = field(default_factory=set)
+    frozen: Frame | None = None
+
+
+class SimRunner:
+    """Runs one scenario end to end and returns its metrics."""
+
+    def __init__(self, options: RunOptions) -> None:
+        self.opts = options
+        sc = options.scenario
+        self.scenario: Scenario = sc if isinstance(sc, Scenario) else load_scenario(sc)
+        if options.vehicle not in ("builtin", "tello", "external"):
+            raise ScenarioError(f"--vehicle must be builtin, tello or external, got {options.vehicle!r}")
+        if options.perception not in ("sim", "onnx", "vest"):
+            raise ScenarioError(f"--perception must be sim, onnx or vest, got {options.perception!r}")
+        if options.vehicle == "external" and not options.link_url:
+            raise ScenarioError("--vehicle external needs --link URL (e.g. tcp:127.0.0.1:5760)")
+        if options.vehicle != "builtin" and not options.realtime:
+            log.info("vehicle %s runs in real time", options.vehicle)
+            self.opts = dataclasses.replace(options, realtime=True)
+        self.seed = self.scenario.seed if options.seed is None else int(options.seed)
+        self.duration = float(options.duration or self.scenario.duration_s)
+        self.cfg = self._flight_config()
+        self.intrinsics = camera_intrinsics(self.cfg.camera)
+        depth_size = tuple(self.scenario.perception.depth.size)
+        self.renderer = Renderer(self.intrinsics, depth_size=depth_size)  # type: ignore[arg-type]
+        self.world: World = self.scenario.world_model(self.seed)
+        self.need_rgb = options.perception in ("onnx", "vest") or options.video
+        self.clock: Any = MonotonicClock() if self.opts.realtime else SimClock()
+        self._faults = _FaultState()
+        self._t_script: float | None = None
+        self._world_state: WorldState | None = None
+        self._last_render: RenderResult | None = None
+        self.vehicle: Any = None
+        self.link: Any = None
+        self.mission: FollowMission | None = None
+
+    # ------------------------------------------------------------------ set-up
+    def _flight_config(self) -> FlightConfig:
+        base = self.opts.config or FlightConfig()
+        models = dataclasses.replace(base.models, worker=bool(self.opts.realtime))
+        if self.opts.perception == "vest":
+            models = dataclasses.replace(models, vip_detector="vest")
+        return dataclasses.replace(base, camera=self.scenario.camera, models=models)
+
+    def _perception_parts(self) -> tuple[Any, Any, Any]:
+        """(detector, vip_detector, depth_model) for the chosen perception mode."""
+        p = self.scenario.perception
+        sim_det = SimDetector(p.detector, seed=self.seed)
+        sim_depth = SimDepthModel(p.depth, seed=self.seed)
+        if self.opts.perception == "sim":
+            return sim_det, sim_det, sim_depth
+        from neo_flight.perception.vest import VestDetector
+
+        vest = VestDetector(self.cfg.vest)
+        if self.opts.perception == "vest":
+            return _NoVest(sim_det), vest, sim_depth
+        m = self.cfg.models
+        if not m.detector:
+            raise ScenarioError("--perception onnx needs models.detector in the flight config (--config FILE)")
+        from neo_flight.perception.yolo import OnnxYoloDetector
+
+        det = OnnxYoloDetector(m.detector, conf=m.detector_conf, iou=m.detector_iou, providers=m.providers,
+                               threads=m.threads, layout=m.detector_layout,
+                               **({"input_size": m.detector_input_size} if m.detector_input_size else {}))
+        depth: Any = sim_depth
+        if m.depth:
+            from neo_flight.perception.depth import OnnxDepthModel
+
+            depth = OnnxDepthModel(m.depth, kind=m.depth_kind, min_depth=m.depth_min_m, max_depth=m.depth_max_m,
+                                   providers=m.providers, threads=m.threads)
+        return det, vest, depth
+
+    def _make_vehicle_and_link(self, tlog: Path | None) -> None:
+        from drivers.mavlink import MavlinkLink
+
+        n0, e0, yaw0 = self.scenario.drone_start()
+        if self.opts.vehicle == "external":
+            self.link = MavlinkLink(self.opts.link_url, clock=self.clock, tlog=str(tlog) if tlog else None)
+            self._origin = None  # anchored at the drone's pose when the mission starts
+            self._start = (n0, e0, yaw0)
+            return
+        if self.opts.vehicle == "tello":
+            from drivers.tello import TelloLink
+            from sim_sitl.tello_vehicle import TelloVehicle
+
+            self.vehicle = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=15.0)
+            self._place_model(n0, e0, yaw0)
+            self.vehicle.start()
+            self.link = TelloLink("127.0.0.1", self.vehicle.command_port, 0, "127.0.0.1", clock=self.clock)
+            self.vehicle.client_state_port = None  # learned from the first command
+            self._origin = (0.0, 0.0, 0.0)
+            return
+        from sim_sitl.mavlink_vehicle import MavlinkVehicle
+
+        realtime = self.opts.realtime
+        self.vehicle = MavlinkVehicle("udpin:127.0.0.1:0", clock=None if not realtime else self.clock,
+                                      time_to_ready=2.0, realtime=False)
+        self._place_model(n0, e0, yaw0)
+        if realtime:
+            self.vehicle.start()
+            self.link = MavlinkLink(f"udpout:127.0.0.1:{self.vehicle.port}", clock=self.clock,
+                                    tlog=str(tlog) if tlog else None)
+        else:
+            self.link = MavlinkLink(f"udpout:127.0.0.1:{self.vehicle.port}", clock=self.clock, lockstep=True,
+                                    idle=self._idle, tlog=str(tlog) if tlog else None)
+        self._origin = (0.0, 0.0, 0.0)
+
+    def _place_model(self, n0: float, e0: float, yaw0: float) -> None:
+        d = self.scenario.drone
+        params = VehicleParams(battery_start_pct=d.battery_pct)
+        if d.drain_scale != 1.0:
+            params = dataclasses.replace(
+                params,
+                **{f.name: getattr(params, f.name) * d.drain_scale for f in dataclasses.fields(params)
+                   if "drain" in f.name and isinstance(getattr(params, f.name), float)},
+            )
+        self.vehicle.model = MulticopterModel(params, home=(n0, e0, 0.0), yaw=yaw0)
+
+    def _idle(self, dt: float) -> None:
+        """Lockstep pump: the vehicle and the clock advance together."""
+        self.vehicle.step(dt)
+        self.clock.advance(dt)
+
+    def _advance_to(self, t_target: float) -> None:
+        if self.opts.realtime:
+            wait = t_target - self.clock.now()
+            if wait > 0:
+                self.clock.sleep(wait)
+            return
+        while self.clock.now() < t_target - 1e-9:
+            self.link.service()
+            self._idle(min(PHYSICS_DT, t_target - self.clock.now()))
+        self.link.service()
+
+    # ------------------------------------------------------------------ the drone's true pose
+    def _drone_pose(self) -> tuple[tuple[float, float, float], float]:
+        if self.vehicle is not None:
+            st = self.vehicle.model.state
+            return tuple(st.position), float(st.yaw)  # type: ignore[return-value]
+        tel = self.link.telemetry()
+        if self._origin is None:
+            # anchor the world at the external drone's pose when the mission starts
+            n0, e0, yaw0 = self._start
+            self._origin = (tel.position[0] - n0, tel.position[1] - e0, tel.yaw - yaw0)
+        on, oe, oyaw = self._origin
+        c, s = math.cos(-oyaw), math.sin(-oyaw)
+        dn, de = tel.position[0] - on, tel.position[1] - oe
+        return (c * dn - s * de, s * dn + c * de, tel.position[2]), tel.yaw - oyaw
+
+    # ------------------------------------------------------------------ faults
+    def _apply_faults(self, ts: float, frame: Frame) -> Frame:
+        hidden = set()
+        for i, f in enumerate(self.scenario.faults):
+            if not f.active(ts):
+                if f.kind == "wind_gust" and self.vehicle is not None and i in self._faults.applied:
+                    self.vehicle.model.wind = (0.0, 0.0, 0.0)
+                    self._faults.applied.discard(i)
+                continue
+            first = i not in self._faults.applied
+            self._faults.applied.add(i)
+            if f.kind == "link_blackout" and first and self.vehicle is not None:
+                self.vehicle.inject_fault("blackout", f.duration_s or 0.0)
+                log.warning("fault: link blackout for %.1f s at scenario t=%.1f", f.duration_s, ts)
+            elif f.kind == "packet_loss" and first and hasattr(self.vehicle, "inject_fault"):
+                self.vehicle.inject_fault("packet_loss", f.duration_s or 0.0, rate=f.rate or 0.0,
+                                          direction=f.direction, seed=self.seed + i)
+            elif f.kind == "battery_sag" and self.vehicle is not None:
+                dur = f.duration_s or 0.0
+                done = getattr(self, "_sag_done", {}).get(i, 0.0)
+                frac = 1.0 if dur <= 0 else min(1.0, (ts - f.start_s) / dur)
+                step = (f.drop_pct or 0.0) * frac - done
+                if step > 0:
+                    self.vehicle.model.sag_battery(step)
+                    self.__dict__.setdefault("_sag_done", {})[i] = done + step
+            elif f.kind == "wind_gust" and self.vehicle is not None:
+                ramp = max(f.ramp_s, 1e-6)
+                k = min(1.0, (ts - f.start_s) / ramp, (f.end_s - ts) / ramp)
+                v = f.velocity_ned or [0.0, 0.0, 0.0]
+                self.vehicle.model.wind = tuple(k * x for x in v)
+            elif f.kind == "vip_occlusion":
+                hidden.add("vip")
+            elif f.kind == "camera_freeze":
+                if self._faults.frozen is None:
+                    self._faults.frozen = frame
+                return self._faults.frozen
+        if not any(f.kind == "camera_freeze" and f.active(ts) for f in self.scenario.faults):
+            self._faults.frozen = None
+        if hidden:
+            frame = dataclasses.replace(frame, meta={**frame.meta, "hidden": frozenset(hidden)})
+        return frame
+
+    # ------------------------------------------------------------------ truth for the log
+    def _truth(self, frame: Frame) -> dict:
+        render: RenderResult | None = frame.meta.get("truth") if frame.meta else None
+        ws = self._world_state
+        if render is None or ws is None:
+            return {}
+        pos, yaw = self._drone_pose()
+        vip = ws.vip
+        alt = -pos[2]
+        gt_vip = render.vip()
+        d_range = math.hypot(vip.position[0] - pos[0], vip.position[1] - pos[1]) - 0.5 * vip.body.length
+        mission = self.mission
+        spec_h = self.scenario.world.vip.height_m
+        h_target = h_band = None
+        if mission is not None:
+            try:
+                h_target = mission.controller.target_offset(d_range)
+                h_band = list(mission.controller.band(d_range))
+            except Exception:  # an empty band very close: no target to compare against
+                h_target = None
+        objects = []
+        vip_xz = _ground_point(gt_vip) if gt_vip is not None else None
+        for o in render.objects:
+            if o.is_vip:
+                continue
+            rec = {"id": o.object_id, "class": o.class_name, "box": o.box.as_tuple() if o.box else None,
+                   "distance_cam": o.distance, "is_vip": False, "truncated": o.truncated}
+            if vip_xz is not None:
+                ox, oz = _ground_point(o)
+                rec["distance_to_vip"] = math.hypot(ox - vip_xz[0], oz - vip_xz[1])
+                rec["ahead"] = oz - vip_xz[1]
+                rec["lateral"] = ox - vip_xz[0]
+            else:
+                rec["distance_to_vip"] = math.inf
+                rec["ahead"] = -1.0
+            objects.append(rec)
+        truth = {
+            "vip_distance": d_range,
+            "vip_distance_cam": gt_vip.distance if gt_vip is not None and gt_vip.box is not None else None,
+            "vip_visible": bool(gt_vip is not None and gt_vip.box is not None),
+            "h_offset": alt - spec_h,
+            "h_target": h_target,
+            "h_band": h_band,
+            "drone": [pos[0], pos[1], pos[2], yaw],
+            "vip": [vip.position[0], vip.position[1]],
+            "airborne": alt > 0.2,
+            "objects": objects,
+            "setpoints": getattr(getattr(self.vehicle, "stats", None), "setpoints", None),
+            "collision": self._collision(pos, ws),
+            "scene": render.scene,
+            "scenario_t": self._scenario_t(),
+        }
+        if frame.index == 0 or frame.index % 300 == 0:
+            truth["world_objects"] = [{"id": o.object_id, "class": o.body.class_name,
+                                       "position": [o.position[0], o.position[1]]} for o in ws.obstacles]
+        return truth
+
+    @staticmethod
+    def _collision(pos: tuple[float, float, float], ws: WorldState) -> bool:
+        alt = -pos[2]
+        for b in ws.bodies():
+            if alt > b.height + DRONE_RADIUS_M:
+                continue
+            c, s = math.cos(b.yaw), math.sin(b.yaw)
+            dn, de = pos[0] - b.center[0], pos[1] - b.center[1]
+            along, across = c * dn + s * de, -s * dn + c * de
+            if abs(along) <= 0.5 * b.length + DRONE_RADIUS_M and abs(across) <= 0.5 * b.width + DRONE_RADIUS_M:
+                return True
+        return False
+
+    def _scenario_t(self) -> float:
+        return 0.0 if self._t_script is None else max(0.0, self.clock.now() - self._t_script)
+
+    # ------------------------------------------------------------------ the run
+    def run(self) -> dict:
+        """Fly the scenario; write the outputs under out_dir (when given); return the metrics."""
+        out = Path(self.opts.out_dir) if self.opts.out_dir else None
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        wall0 = time.perf_counter()
+        detector, vip_detector, depth_model = self._perception_parts()
+        calib = calibrate_in_sim(self.scenario.world, self.renderer, SimDetector(self.scenario.perception.detector,
+                                 seed=self.seed + 1000), SimDepthModel(self.scenario.perception.depth, seed=self.seed + 1000),
+                                 estimation=self.cfg.estimation)
+        from neo_flight.pipeline import Perception
+
+        perception = Perception(self.cfg, detector=detector, vip_detector=vip_detector, depth_model=depth_model,
+                                intrinsics=self.intrinsics, calibration=calib, clock=self.clock)
+        log_path = (out / "flight.jsonl") if out else Path(_tmpdir()) / "flight.jsonl"
+        recorder = FlightRecorder(log_path, header={"scenario": self.scenario.name, "seed": self.seed,
+                                                    "duration_s": self.duration, "vehicle": self.opts.vehicle,
+                                                    "perception": self.opts.perception})
+        self._make_vehicle_and_link(out / "flight.tlog" if out else None)
+        cues: list = []
+        from safety.cues import CallableSink, LogSink
+
+        sinks = [LogSink(), cues.append]
+        if hasattr(self.link, "send_text"):
+            sinks.append(CallableSink(self.link.send_text))
+        video = self._video_writer(out) if self.opts.video else None
+        try:
+            self.link.connect(timeout=20.0)
+            self.mission = FollowMission(self.cfg, perception=perception, link=self.link, clock=self.clock,
+                                         recorder=recorder, cue_sinks=sinks, lockstep=not self.opts.realtime,
+                                         truth_hook=self._truth)
+            self._loop(video)
+        finally:
+            recorder.close()
+            if video is not None:
+                video.close()
+            for part in (perception, self.link, self.vehicle):
+                try:
+                    if part is not None:
+                        part.close()
+                except Exception:  # noqa: BLE001 - shutting down
+                    log.debug("close failed", exc_info=True)
+        wall = time.perf_counter() - wall0
+        records = list(read_log(log_path))
+        metrics = compute_metrics(
+            records, scenario=self.scenario.name, seed=self.seed, sim_seconds=self._sim_seconds,
+            wall_seconds=wall, d_band=(self.cfg.follow.d_min, self.cfg.follow.d_max),
+            bands=(self.cfg.safety.zones.imminent_m, self.cfg.safety.zones.caution_m),
+            extra=self._extra(records),
+        )
+        if out is not None:
+            (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json_default))
+            plots = []
+            if self.opts.plots:
+                from neo_flight.flight_plots import write_flight_plots
+
+                plots = write_flight_plots(records, out, (self.cfg.follow.d_min, self.cfg.follow.d_max))
+            from sim_sitl.sim_report import write_report
+
+            write_report(out / "report.md", metrics, plots, self.scenario)
+        self.records = records
+        return metrics
+
+    def _loop(self, video: Any) -> None:
+        mission = self.mission
+        assert mission is not None
+        fps = self.scenario.fps
+        t0 = self.clock.now()
+        i = 0
+        stop_asked = False
+        landed_since: float | None = None
+        while True:
+            self._advance_to(t0 + (i + 1) / fps)
+            now = self.clock.now()
+            if self._t_script is None and mission.state == "follow":
+                self._t_script = now
+                log.info("VIP told 'following' at t=%.2f s: scenario time starts", now)
+            ts = self._scenario_t()
+            self._world_state = self.world.at(ts)
+            pos, yaw = self._drone_pose()
+            render = self.renderer.render(now, DronePose(pos, yaw, self.cfg.camera.pitch_rad), self._world_state,
+                                          rgb=self.need_rgb)
+            frame = render.to_frame(i)
+            if self._t_script is not None:
+                frame = self._apply_faults(ts, frame)
+            result = mission.step(frame)
+            if video is not None and render.image is not None and mission.recorder is not None:
+                video.add(render.image, result)
+            if self.opts.progress is not None and i % max(1, int(fps // 4)) == 0:
+                self.opts.progress(Progress(now - t0, ts, self.duration, result.state,
+                                            result.track.distance if result.track else None,
+                                            math.hypot(self._world_state.vip.position[0] - pos[0],
+                                                       self._world_state.vip.position[1] - pos[1]),
+                                            len(result.hazards), result.reason))
+            i += 1
+            if result.state == "landed":
+                landed_since = landed_since if landed_since is not None else now
+                if now - landed_since > 1.0 and not self._armed():
+                    break
+            if not stop_asked and ((self._t_script is not None and ts >= self.duration)
+                                   or (self._t_script is None and now - t0 > ACQUIRE_GIVE_UP_S)):
+                mission.request_stop("scenario complete" if self._t_script is not None else "VIP never acquired")
+                stop_asked = True
+                stop_at = now
+            if stop_asked and now - stop_at > LAND_GRACE_S:
+                log.error("the mission did not land within %.0f s of the scenario's end", LAND_GRACE_S)
+                break
+            if self._t_script is not None and ts > self.duration + LAND_GRACE_S + 5:
+                break
+        self._sim_seconds = self.clock.now() - t0
+
+    def _armed(self) -> bool:
+        if self.vehicle is not None:
+            return bool(self.vehicle.model.state.armed)
+        try:
+            return bool(self.link.telemetry().armed)
+        except Exception:  # noqa: BLE001
+            return False
+
+    def _extra(self, records: list[dict]) -> dict:
+        frames = [r for r in records if r.get("type") == "frame"]
+        recal = sum(1 for r in frames if r.get("recalibrated"))
+        t_follow = next((r["t"] for r in frames if r.get("state") == "follow"), None)
+        return {
+            "recalibrations": recal,
+            "frames": len(frames),
+            "acquired_at_s": t_follow,
+            "vehicle": self.opts.vehicle,
+            "perception": self.opts.perception,
+            "mission_errors": dict(self.mission.errors) if self.mission else {},
+            "setpoint_rate_min_hz": _min_window_rate(frames),
+        }
+
+    def _video_writer(self, out: Path | None) -> Any:
+        if out is None:
+            raise ScenarioError("--video needs --out DIR")
+        from neo_flight.video import MissionVideo
+
+        return MissionVideo(out / "camera.mp4", self.scenario.fps, (self.intrinsics.width, self.intrinsics.height))
+
+
+class _NoVest:
+    """Wraps the simulated detector for `--perception vest`: obstacles and persons from it, vests
+    only from the real colour detector on the rendered frame."""
+
+    def __init__(self, inner: SimDetector) -> None:
+        self.inner = inner
+
+    def detect(self, frame: Frame):
+        return [d for d in self.inner.detect(frame) if not d.is_vip]
+
+
+def _ground_point(o: Any) -> tuple[float, float]:
+    """(x right, z forward) of an object's nearest surface on the ground, camera frame."""
+    return (o.distance * math.tan(o.bearing), o.distance)
+
+
+def _min_window_rate(frames: list[dict], window_s: float = 1.0) -> float | None:
+    """Lowest setpoint rate over any 1 s window while the mission commanded motion."""
+    active = [r for r in frames if r.get("state") in ("follow", "hold") and (r.get("truth") or {}).get("setpoints") is not None]
+    if len(active) < 2 or active[-1]["t"] - active[0]["t"] < window_s:
+        return None
+    lo = math.inf
+    j = 0
+    for i, r in enumerate(active):
+        while active[j]["t"] < r["t"] - window_s:
+            j += 1
+        if r["t"] - active[0]["t"] < window_s:
+            continue
+        span = r["t"] - active[j]["t"]
+        if span >= 0.9 * window_s:
+            lo = min(lo, (r["truth"]["setpoints"] - active[j]["truth"]["setpoints"]) / span)
+    return None if lo is math.inf else lo
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return str(o)
+
+
+def _tmpdir() -> str:
+    import tempfile
+
+    return tempfile.mkdtemp(prefix="neo-flight-sim-")
+
+
+def run_scenario(scenario: str | Path | Scenario = "default", **kw: Any) -> dict:
+    """Convenience: run one scenario with `RunOptions(**kw)` and return its metrics."""
+    return SimRunner(RunOptions(scenario=scenario, **kw)).run()
