@@ -69,6 +69,35 @@ class _VipTrack:
     unreliable_since: float | None = None
 
 
+def unoccluded_part(box: Box, occluder: Box, min_fraction: float = 0.3) -> Box | None:
+    """The largest sub-rectangle of `box` outside `occluder` (the VIP, nearer than any obstacle
+    seen past them), or None when that leaves less than `min_fraction` of the box."""
+    ix1, iy1 = max(box.x1, occluder.x1), max(box.y1, occluder.y1)
+    ix2, iy2 = min(box.x2, occluder.x2), min(box.y2, occluder.y2)
+    if ix2 <= ix1 or iy2 <= iy1:
+        return box
+    strips = [
+        (box.x1, box.y1, ix1, box.y2),  # left of the occluder
+        (ix2, box.y1, box.x2, box.y2),  # right
+        (box.x1, box.y1, box.x2, iy1),  # above
+        (box.x1, iy2, box.x2, box.y2),  # below
+    ]
+    best = max(strips, key=lambda r: max(0.0, r[2] - r[0]) * max(0.0, r[3] - r[1]))
+    area = max(0.0, best[2] - best[0]) * max(0.0, best[3] - best[1])
+    if area < min_fraction * box.area:
+        return None
+    return Box(*best)
+
+
+#: The VIP's silhouette reaches past a detector's box by its jitter: mask this much more on each side.
+VIP_MASK_MARGIN = (0.15, 0.05)
+
+
+def _grown(box: Box, margin: tuple[float, float] = VIP_MASK_MARGIN) -> Box:
+    mx, my = margin[0] * box.width, margin[1] * box.height
+    return Box(box.x1 - mx, box.y1 - my, box.x2 + mx, box.y2 + my)
+
+
 class Perception:
     """The per-frame perception and estimation stage (see module doc)."""
 
@@ -452,7 +481,13 @@ class Perception:
             for method in est.obstacle_methods:
                 try:
                     if method == "neo" and self.neo is not None and depth is not None:
-                        score = self._neo_score(depth, d.box)
+                        region = unoccluded_part(d.box, _grown(vip_det.box)) if vip_det is not None else d.box
+                        if region is None:
+                            # the VIP covers most of this box: LT would measure the VIP (paper §4.2's
+                            # nearer-object failure); Geometric still places the obstacle
+                            rejected["neo_occluded_by_vip"] += 1
+                            continue
+                        score = self._neo_score(depth, region)
                         obstacles.append(self._estimate(d, "neo", self.neo.distance_from_score(score), intr, score=score))
                     elif method == "geometric":
                         obstacles.append(self._estimate(d, "geometric", geo.distance(d.box, d.class_name), intr))

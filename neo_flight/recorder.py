@@ -52,6 +52,29 @@ def to_jsonable(obj: Any) -> Any:
     return str(obj)
 
 
+def _shallow(obj: Any) -> Any:
+    """One level of `to_jsonable` for json's `default` hook."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out = {}
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if isinstance(v, np.ndarray) and v.size > 64:
+                continue
+            out[f.name] = v
+        return out
+    if isinstance(obj, np.ndarray):
+        return obj.tolist() if obj.size <= 64 else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, Mapping):
+        return {str(k): v for k, v in obj.items()}
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj, key=str)
+    return str(obj)
+
+
 class FlightRecorder:
     """Writes one JSON object per line to `path`; a header record first."""
 
@@ -65,7 +88,11 @@ class FlightRecorder:
     def write(self, record: Mapping[str, Any]) -> None:
         if self._fh is None:
             raise InvalidInputError(f"flight log {self.path} is closed")
-        line = json.dumps(to_jsonable(record), separators=(",", ":"), allow_nan=False)
+        try:
+            # fast path: the C encoder walks the record, `_shallow` opens dataclasses and arrays
+            line = json.dumps(record, separators=(",", ":"), allow_nan=False, default=_shallow)
+        except ValueError:  # a NaN/inf somewhere: the slow path turns those into null
+            line = json.dumps(to_jsonable(record), separators=(",", ":"), allow_nan=False)
         self._fh.write(line + "\n")
         self._fh.flush()
         self.records += 1

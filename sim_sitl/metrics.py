@@ -115,7 +115,10 @@ def _follow_metrics(frames: Sequence[Mapping[str, Any]], d_band: tuple[float, fl
     if i0 is None:
         return {"time_in_band_frac": None, "min_vip_distance_m": min_d, "h_offset_rms_error_m": None,
                 "acquired_at_s": None}
-    after = [r for r in frames[i0:] if r["truth"].get("airborne")]
+    # the following phase: from acquisition until the mission first lands (a stop or a failsafe)
+    end = next((j for j in range(i0, len(frames)) if frames[j].get("state") in ("land", "landed", "emergency")),
+               len(frames))
+    after = [r for r in frames[i0:end] if r["truth"].get("airborne")]
     following = [r for r in after if r.get("state") == "follow"]
     in_band = [d_band[0] <= r["truth"]["vip_distance"] <= d_band[1] for r in after]
     h_err = [r["truth"]["h_offset"] - r["truth"]["h_target"] for r in following
@@ -190,24 +193,19 @@ def _true_episodes(frames: Sequence[Mapping[str, Any]], bands: tuple[float, floa
 
 def _cue_metrics(frames: Sequence[Mapping[str, Any]], bands: tuple[float, float], sim_seconds: float) -> dict[str, Any]:
     episodes = [ep for ep in _true_episodes(frames, bands) if ep["end"] - ep["start"] >= 0.5]
-    cues = [(r["t"], c) for r in frames for c in (r.get("cues") or []) if c.get("kind") == "hazard"]
+    cues = [(r["t"], _cue_class(r, c)) for r in frames for c in (r.get("cues") or []) if c.get("kind") == "hazard"]
     latencies = []
     cued = 0
     for ep in episodes:
-        hit = None
-        for t, c in cues:
-            if ep["start"] <= t <= max(ep["end"], ep["start"] + CUE_WINDOW_S) and _cue_names(c, ep):
-                hit = t
-                break
+        # a cue given up to 1 s before the true episode counts too (the estimate can lead the truth)
+        hit = next((t for t, cls in cues
+                    if ep["start"] - 1.0 <= t <= max(ep["end"], ep["start"] + CUE_WINDOW_S) and cls == ep["class"]),
+                   None)
         if hit is not None:
             cued += 1
-            latencies.append(hit - ep["start"])
-    # a hazard cue is a false alarm when no true object of its class was within the caution band (+ margin)
-    false = 0
-    for t, c in cues:
-        near = [ep for ep in _true_episodes_at(frames, t) if _cue_class(c) in (None, ep["class"])]
-        if not near:
-            false += 1
+            latencies.append(max(0.0, hit - ep["start"]))
+    # a hazard cue is a false alarm when no true object of its class was near the VIP's caution band
+    false = sum(1 for t, cls in cues if cls not in _classes_near(frames, t, bands[1]))
     flight_min = max(sim_seconds, 1e-9) / 60.0
     return {
         "hazards_true": len(episodes),
@@ -220,30 +218,23 @@ def _cue_metrics(frames: Sequence[Mapping[str, Any]], bands: tuple[float, float]
     }
 
 
-def _cue_class(cue: Mapping[str, Any]) -> str | None:
-    text = str(cue.get("text", ""))
-    return text.split(" ")[0] if text else None
+def _cue_class(record: Mapping[str, Any], cue: Mapping[str, Any]) -> str | None:
+    """The class of the hazard a cue names (looked up by hazard id in the same record)."""
+    for h in record.get("hazards") or []:
+        if h.get("id") == cue.get("hazard_id"):
+            return h.get("class_name")
+    return None
 
 
-def _cue_names(cue: Mapping[str, Any], ep: Mapping[str, Any]) -> bool:
-    return str(cue.get("text", "")).startswith(_speech_class(ep["class"]))
-
-
-def _speech_class(class_name: str) -> str:
-    return {"person": "person", "motorcycle": "scooter"}.get(class_name, class_name).split("_")[0]
-
-
-def _true_episodes_at(frames: Sequence[Mapping[str, Any]], t: float, margin: float = 1.0) -> list[dict[str, Any]]:
-    """True objects within caution + margin of the VIP within 1 s of time t."""
-    out = []
+def _classes_near(frames: Sequence[Mapping[str, Any]], t: float, caution_m: float, margin: float = 1.0) -> set:
+    """Classes of true visible objects within caution + margin of the VIP within 1 s of time t."""
+    out = set()
     for r in frames:
         if abs(r["t"] - t) > 1.0:
             continue
         for obj in r["truth"].get("objects", []):
-            if obj.get("is_vip") or obj.get("box") is None:
-                continue
-            if obj["distance_to_vip"] <= 5.5 + margin:
-                out.append({"class": _speech_class(obj["class"])})
+            if not obj.get("is_vip") and obj.get("box") is not None and obj["distance_to_vip"] <= caution_m + margin:
+                out.add(obj["class"])
     return out
 
 

@@ -47,6 +47,9 @@ LAND_GRACE_S = 45.0
 ACQUIRE_GIVE_UP_S = 60.0
 #: The drone's propeller radius for collision checks, m.
 DRONE_RADIUS_M = 0.15
+#: The camera sits this far above the drone's ground contact point (Tello-like), m: on the
+#: ground it still looks across the ground plane, not along it.
+CAMERA_MOUNT_M = 0.08
 
 
 @dataclass
@@ -427,9 +430,11 @@ class SimRunner:
                 self._t_script = now
                 log.info("VIP told 'following' at t=%.2f s: scenario time starts", now)
             ts = self._scenario_t()
-            self._world_state = self.world.at(ts)
+            # the VIP stands still before "following" and after the end ("stopping, landing")
+            self._world_state = self.world.at(min(ts, self.duration))
             pos, yaw = self._drone_pose()
-            render = self.renderer.render(now, DronePose(pos, yaw, self.cfg.camera.pitch_rad), self._world_state,
+            cam = (pos[0], pos[1], pos[2] - CAMERA_MOUNT_M)
+            render = self.renderer.render(now, DronePose(cam, yaw, self.cfg.camera.pitch_rad), self._world_state,
                                           rgb=self.need_rgb)
             frame = render.to_frame(i)
             if self._t_script is not None:
@@ -502,8 +507,11 @@ class _NoVest:
 
 
 def _ground_point(o: Any) -> tuple[float, float]:
-    """(x right, z forward) of an object's nearest surface on the ground, camera frame."""
-    return (o.distance * math.tan(o.bearing), o.distance)
+    """(x right, z forward) of an object's nearest surface on the ground, camera frame (as the
+    estimators place it: along the box-centre bearing at the nearest-surface distance)."""
+    if abs(o.bearing) < 1.2:
+        return (o.distance * math.tan(o.bearing), o.distance)
+    return (o.position_cam[0], o.distance)  # far off-axis or behind: the body centre's lateral offset
 
 
 def _min_window_rate(frames: list[dict], window_s: float = 1.0) -> float | None:

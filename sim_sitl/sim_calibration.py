@@ -45,7 +45,7 @@ def calibrate_in_sim(
     spec = dataclasses.replace(
         world_spec,
         vip=vip,
-        path=[PathLeg(kind="stop", duration_s=1e6)],
+        path=[PathLeg(kind="stop", duration_s=5.0)],
         obstacles=[],
         lighting=[LightingKey(t_s=0.0, scene="AM_Simple")],
     )
