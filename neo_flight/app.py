@@ -261,6 +261,8 @@ class FollowMission:
             log.info("dry run: would arm and take off to %.1f m", self.config.safety.supervisor.takeoff_altitude_m)
             return
         tel = self.link.telemetry()
+        if tel.armed and tel.altitude > 0.3:
+            return  # already climbing: a second NAV_TAKEOFF would be refused
         if not tel.armed:
             self.link.arm(timeout=self.config.link.arm_timeout_s)
         self.link.takeoff(self.config.safety.supervisor.takeoff_altitude_m)
