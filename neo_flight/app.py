@@ -263,9 +263,13 @@ class FollowMission:
         tel = self.link.telemetry()
         if tel.armed and tel.altitude > 0.3:
             return  # already climbing: a second NAV_TAKEOFF would be refused
-        if not tel.armed:
-            self.link.arm(timeout=self.config.link.arm_timeout_s)
-        self.link.takeoff(self.config.safety.supervisor.takeoff_altitude_m)
+        try:
+            if not tel.armed:
+                self.link.arm(timeout=self.config.link.arm_timeout_s)
+            self.link.takeoff(self.config.safety.supervisor.takeoff_altitude_m)
+        finally:
+            # arming can take seconds (pre-arm checks): the retry interval counts from its end
+            self._last_takeoff_try = self.clock.now()
 
     def _send(self, cmd: VelocityCommand) -> None:
         if self.dry_run:

@@ -171,7 +171,7 @@ class FilterConfig:
     variance_neo: float = F(0.04, lo=0.0, lo_open=True)
     variance_geometric: float = F(0.02, lo=0.0, lo_open=True)
     gate_chi2: float = F(9.0, lo=0.0, lo_open=True, doc="1-dof chi-square gate (9 = 3 sigma)")
-    reinit_after: int = F(10, lo=1)
+    reinit_after: int = F(30, lo=1, doc="consecutive rejected frames (30 = 1 s at 30 FPS)")
     t_coast: float = F(0.5, lo=0.0, lo_open=True)
     t_lost: float = F(3.0, lo=0.0, lo_open=True)
     max_variance: float = F(2.5, lo=0.0, lo_open=True, doc="m^2: lost above this; 2.5 lets a 2 s dropout coast")

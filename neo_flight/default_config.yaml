@@ -80,7 +80,7 @@ filter:                  # VIP distance Kalman filter (constant velocity)
   variance_neo: 0.04
   variance_geometric: 0.02
   gate_chi2: 9.0         # Mahalanobis gate, 1 dof (9 = 3 sigma)
-  reinit_after: 10       # consecutive rejections of every source before re-initialising on the VIP
+  reinit_after: 30       # consecutive rejected frames of every source (1 s at 30 FPS) before re-initialising on the VIP
   t_coast: 0.5           # s without an accepted measurement -> coasting
   t_lost: 3.0            # s -> lost
   max_variance: 2.5      # m^2 -> lost (2.5 lets a 2 s dropout coast until t_lost)

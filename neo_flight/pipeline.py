@@ -51,9 +51,11 @@ PERSON_CLASSES = ("person", "pedestrian", "bystander", "vip person")
 #: A person box holds a vest when at least this share of the vest box lies inside it.
 _CONTAIN_FRAC = 0.8
 #: Candidates whose identity costs differ by less than this are ambiguous.
+#: Track cost (centre shift in box heights + |log size ratio|) beyond which a vest is not the VIP.
+_JUMP_COST = 1.0
 _AMBIGUITY_MARGIN = 0.35
 #: The VIP track is forgotten after this long unseen, s.
-_TRACK_TIMEOUT_S = 1.0
+_TRACK_TIMEOUT_S = 2.0
 #: After this long continuously unreliable, the posture baseline is rebuilt, s.
 _REBASE_S = 5.0
 
@@ -286,7 +288,7 @@ class Perception:
             hi = self._holder(v.box, persons)
             cands.append((v, hi))
         reason = ""
-        if len(cands) == 1 and self.reid_embedding is None:
+        if len(cands) == 1 and self.reid_embedding is None and track is None:
             v, hi = cands[0]
             return v, persons[hi] if hi is not None else None, {hi} if hi is not None else set(), False, ""
         costs = []
@@ -314,6 +316,11 @@ class Perception:
         thr = self.config.models.reid_threshold
         if sims[best] is not None and sims[best] < thr:
             ambiguous, reason = True, f"re-ID similarity {sims[best]:.2f} of the best VIP candidate is below {thr:.2f}"
+        elif track is not None and costs[best] > _JUMP_COST:
+            # the only (or best) vest is far from where the VIP just was: a stranger in a vest, or the
+            # VIP reappearing elsewhere; hold until the track times out rather than follow a stranger
+            ambiguous, reason = True, (f"the best vest candidate jumps from the VIP's track (cost {costs[best]:.2f} "
+                                       f"> {_JUMP_COST})")
         elif len(cands) > 1:
             have_cue = track is not None or any(s is not None for s in sims)
             if not have_cue:
@@ -437,7 +444,8 @@ class Perception:
             reliable, why = self._reliability(vest.box, person.box if person else None, W, H)
             if why:
                 log.debug("reference unreliable: %s", why)
-            self._update_track(frame.t, vest.box, person.box if person else None, reliable, W, H)
+            if not ambiguous:  # an unconfirmed candidate must not become the VIP's track
+                self._update_track(frame.t, vest.box, person.box if person else None, reliable, W, H)
             blurred = self._blurred(frame, shape)
             vip_det = dataclasses.replace(shape_det, is_vip=True, track_id=0)
             vest_det = dataclasses.replace(vest, is_vip=True, track_id=0)

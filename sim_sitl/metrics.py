@@ -276,3 +276,34 @@ def _setpoint_rate(frames: Sequence[Mapping[str, Any]]) -> float | None:
     span = active[-1]["t"] - active[0]["t"]
     n = active[-1]["truth"]["setpoints"] - active[0]["truth"]["setpoints"]
     return n / span if span > 0 else None
+
+
+def recalibration_effect(records: Iterable[Mapping[str, Any]], t_change: float) -> dict[str, Any]:
+    """Neo's errors after a scene change (scenario time `t_change`), before vs after its first refit.
+
+    before: frames in [t_change, first recalibration); after: frames from 1 s after the last
+    recalibration that followed the change (the coefficients have settled) to the end.
+    """
+    frames = [r for r in _frames(records) if r.get("truth")]
+    recal_ts = [r["truth"]["scenario_t"] for r in frames
+                if r.get("recalibrated") and r["truth"].get("scenario_t", -1.0) >= t_change]
+    out: dict[str, Any] = {"change_at_s": t_change, "recalibrations_after_change": len(recal_ts)}
+    if not recal_ts:
+        return out
+    first, last = recal_ts[0], recal_ts[-1]
+    segments = {"before": lambda ts: t_change <= ts < first, "after": lambda ts: ts >= last + 1.0}
+    for name, inside in segments.items():
+        vip, obs = [], []
+        for r in frames:
+            ts = r["truth"].get("scenario_t")
+            if ts is None or not inside(ts):
+                continue
+            d_true = r["truth"].get("vip_distance_cam")
+            for e in (r.get("estimates") or {}).get("vip", []):
+                if e["method"] == "neo" and d_true is not None:
+                    vip.append(d_true - e["distance"])
+            mine = [e for e in (r.get("estimates") or {}).get("obstacles", []) if e["method"] == "neo"]
+            obs += [o["distance_cam"] - e["distance"] for e, o in match_estimates(mine, r["truth"].get("objects", []))]
+        out[name] = {"vip": error_stats(vip), "obstacles": error_stats(obs)}
+    out["first_recalibration_s"] = first
+    return out

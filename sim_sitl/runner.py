@@ -28,7 +28,7 @@ from neo_flight.geometry import camera_intrinsics
 from neo_flight.recorder import FlightRecorder, read_log
 from neo_flight.types import Frame, MonotonicClock, SimClock
 from sim_sitl.dynamics import MulticopterModel, VehicleParams
-from sim_sitl.metrics import compute_metrics
+from sim_sitl.metrics import compute_metrics, recalibration_effect
 from sim_sitl.render import DronePose, Renderer, RenderResult
 from sim_sitl.scenario import Scenario, load_scenario
 from sim_sitl.sim_calibration import calibrate_in_sim
@@ -485,7 +485,15 @@ class SimRunner:
             "perception": self.opts.perception,
             "mission_errors": dict(self.mission.errors) if self.mission else {},
             "setpoint_rate_min_hz": _min_window_rate(frames),
+            **self._recalibration_block(records),
         }
+
+    def _recalibration_block(self, records: list[dict]) -> dict:
+        """Neo before/after its refit, for scenarios whose lighting changes."""
+        changes = [k.t_s for k in self.scenario.world.lighting if k.t_s > 0]
+        if not changes:
+            return {}
+        return {"recalibration": recalibration_effect(records, min(changes))}
 
     def _video_writer(self, out: Path | None) -> Any:
         if out is None:

@@ -1,0 +1,169 @@
+"""Closed-loop SITL: the real mission flies the simulated vehicle over loopback MAVLink in lockstep.
+
+Short versions of the shipped scenarios run by default; the full-length ones are marked `long`
+(`python -m pytest -m long`). Faults are the scenario files' own, moved earlier where a short
+run needs them sooner.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from neo_flight.recorder import read_log
+from sim_sitl.runner import RunOptions, SimRunner, run_scenario
+from sim_sitl.scenario import Fault, list_scenarios, load_scenario
+
+WALL_FIELDS = ("wall_seconds", "realtime_factor")
+
+
+def _without_wall(m: dict) -> dict:
+    return {k: v for k, v in m.items() if k not in WALL_FIELDS}
+
+
+def _fly(scenario, tmp_path, **kw):
+    runner = SimRunner(RunOptions(scenario=scenario, out_dir=tmp_path, plots=False, **kw))
+    return runner.run(), runner
+
+
+def _shifted(name: str, duration: float, faults: list[Fault]):
+    return dataclasses.replace(load_scenario(name), duration_s=duration, faults=faults)
+
+
+def test_default_short_flight_meets_the_follow_targets(tmp_path):
+    m, runner = _fly("default", tmp_path, duration=20.0)
+    f = m["follow"]
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    assert f["time_in_band_frac"] >= 0.95
+    assert f["min_vip_distance_m"] >= 1.8
+    assert m["collisions"] == 0
+    assert m["vip_distance_error_m"]["filtered"]["median_abs"] <= 0.15
+    assert m["setpoint_rate_hz"] >= 10.0 and m["setpoint_rate_min_hz"] >= 10.0
+    assert m["cues"]["false_alarms_per_min"] <= 1.0
+    # every output named by the issue is there
+    for name in ("metrics.json", "report.md", "flight.jsonl", "flight.tlog"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("scenario", "seed", "sim_seconds", "wall_seconds", "realtime_factor", "follow",
+                "vip_distance_error_m", "obstacle_distance_error_m", "cues", "failsafe", "collisions",
+                "setpoint_rate_hz"):
+        assert key in on_disk
+    for method in ("regression", "neo", "geometric", "filtered"):
+        assert set(on_disk["vip_distance_error_m"][method]) >= {"median_abs", "p95_abs", "median_signed"}
+
+
+def test_same_seed_gives_identical_metrics(tmp_path):
+    a, _ = _fly("default", tmp_path / "a", duration=6.0, seed=3)
+    b, _ = _fly("default", tmp_path / "b", duration=6.0, seed=3)
+    assert _without_wall(a) == _without_wall(b)
+    c, _ = _fly("default", tmp_path / "c", duration=6.0, seed=4)
+    assert _without_wall(c) != _without_wall(a)
+
+
+def test_short_link_blackout_survived_long_one_lands(tmp_path):
+    sc = _shifted("link_loss", 30.0, [Fault(kind="link_blackout", start_s=3.0, duration_s=1.0),
+                                      Fault(kind="link_blackout", start_s=8.0, duration_s=12.0)])
+    m, runner = _fly(sc, tmp_path)
+    states = [(e["state"], e["reason"]) for e in m["failsafe"]["events"]]
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    land = [r for s, r in states if s == "land"]
+    assert land and land[0].startswith("link_lost"), states
+    # the first, short blackout is survived: following resumes before the long one
+    follows = [i for i, (s, _) in enumerate(states) if s == "follow"]
+    assert len(follows) >= 1
+    _log_is_complete(tmp_path)
+
+
+def test_vip_occlusion_holds_then_lands(tmp_path):
+    sc = _shifted("vip_lost", 30.0, [Fault(kind="vip_occlusion", start_s=3.0, duration_s=20.0)])
+    m, _ = _fly(sc, tmp_path)
+    states = [(e["state"], e["reason"]) for e in m["failsafe"]["events"]]
+    i_hold = next(i for i, (s, _) in enumerate(states) if s == "hold")
+    i_land = next(i for i, (s, _) in enumerate(states) if s == "land")
+    assert i_hold < i_land
+    assert states[i_land][1].startswith("vip_lost"), states
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    _log_is_complete(tmp_path)
+
+
+def test_low_battery_lands(tmp_path):
+    sc = _shifted("low_battery", 20.0, [Fault(kind="battery_sag", start_s=4.0, drop_pct=25.0, duration_s=1.0)])
+    m, _ = _fly(sc, tmp_path)
+    land = [e["reason"] for e in m["failsafe"]["events"] if e["state"] == "land"]
+    assert land and land[0].startswith("battery_low"), m["failsafe"]["events"]
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    _log_is_complete(tmp_path)
+
+
+def test_second_vest_crossing_never_followed(tmp_path):
+    m, runner = _fly("second_vest", tmp_path, duration=20.0)
+    assert m["collisions"] == 0
+    # the drone kept its own VIP: in the band around the true VIP and the track agrees with the truth
+    assert m["follow"]["time_in_band_frac"] >= 0.95
+    assert m["vip_distance_error_m"]["filtered"]["p95_abs"] <= 0.5
+    frames = [r for r in read_log(tmp_path / "flight.jsonl") if r.get("type") == "frame"]
+    for r in frames:
+        if r.get("state") == "follow" and r.get("track") and r["track"]["status"] == "tracking":
+            assert abs(r["track"]["distance"] - r["truth"]["vip_distance"]) < 1.0, r["t"]
+
+
+def _log_is_complete(out):
+    recs = list(read_log(out / "flight.jsonl"))
+    assert recs[0]["type"] == "header"
+    frames = [r for r in recs if r.get("type") == "frame"]
+    assert frames[-1]["state"] == "landed"
+    idx = [r["frame"] for r in frames]
+    assert idx == list(range(idx[0], idx[0] + len(idx))), "a frame record is missing"
+
+
+def test_tlog_of_the_flight_reads_back(tmp_path):
+    from pymavlink import mavutil
+
+    _fly("default", tmp_path, duration=3.0)
+    mlog = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    types = set()
+    while True:
+        msg = mlog.recv_match()
+        if msg is None:
+            break
+        types.add(msg.get_type())
+    assert {"HEARTBEAT", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG"} <= types
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("seed", range(5))
+def test_default_full_length_acceptance(tmp_path, seed):
+    m = run_scenario("default", seed=seed, out_dir=tmp_path, plots=False)
+    assert m["follow"]["time_in_band_frac"] >= 0.95
+    assert m["follow"]["min_vip_distance_m"] >= 1.8
+    assert m["collisions"] == 0
+    assert m["vip_distance_error_m"]["filtered"]["median_abs"] <= 0.15
+    assert m["cues"]["recall"] >= 0.95 and m["cues"]["false_alarms_per_min"] <= 1.0
+    assert m["setpoint_rate_min_hz"] >= 10.0
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("name", ["link_loss", "vip_lost", "low_battery"])
+def test_failsafe_scenarios_full_length(tmp_path, name):
+    sc = load_scenario(name)
+    m = run_scenario(name, out_dir=tmp_path, plots=False)
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    land = [e["reason"] for e in m["failsafe"]["events"] if e["state"] == "land"]
+    assert land and sc.expect.failsafe in land[0]
+
+
+@pytest.mark.long
+def test_lighting_change_is_recalibrated_and_neo_improves(tmp_path):
+    m = run_scenario("lighting", out_dir=tmp_path, plots=False)
+    rc = m["recalibration"]
+    assert rc["recalibrations_after_change"] >= 1
+    assert rc["after"]["vip"]["median_abs"] < rc["before"]["vip"]["median_abs"]
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("name", [n for n in list_scenarios()])
+def test_every_shipped_scenario_flies_and_lands(tmp_path, name):
+    m = run_scenario(name, out_dir=tmp_path, plots=False)
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    assert m["collisions"] == 0
