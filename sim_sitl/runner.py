@@ -27,7 +27,7 @@ from neo_flight.errors import ScenarioError
 from neo_flight.geometry import camera_intrinsics
 from neo_flight.recorder import FlightRecorder, read_log
 from neo_flight.types import Frame, MonotonicClock, SimClock
-from sim_sitl.dynamics import MulticopterModel, VehicleParams
+from sim_sitl.dynamics import MulticopterModel
 from sim_sitl.metrics import compute_metrics, recalibration_effect
 from sim_sitl.render import DronePose, Renderer, RenderResult
 from sim_sitl.scenario import Scenario, load_scenario
@@ -174,9 +174,9 @@ class SimRunner:
 
             self.vehicle = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=15.0)
             self._place_model(n0, e0, yaw0)
-            self.vehicle.start()
             self.link = TelloLink("127.0.0.1", self.vehicle.command_port, 0, "127.0.0.1", clock=self.clock)
-            self.vehicle.client_state_port = None  # learned from the first command
+            self.vehicle.state_port = self.link.state_port  # the emulator sends state to the link's port
+            self.vehicle.start()
             self._origin = (0.0, 0.0, 0.0)
             return
         from sim_sitl.mavlink_vehicle import MavlinkVehicle
@@ -196,7 +196,7 @@ class SimRunner:
 
     def _place_model(self, n0: float, e0: float, yaw0: float) -> None:
         d = self.scenario.drone
-        params = VehicleParams(battery_start_pct=d.battery_pct)
+        params = dataclasses.replace(self.vehicle.model.params, battery_start_pct=d.battery_pct)
         if d.drain_scale != 1.0:
             params = dataclasses.replace(
                 params,
@@ -325,7 +325,7 @@ class SimRunner:
             "vip": [vip.position[0], vip.position[1]],
             "airborne": alt > 0.2,
             "objects": objects,
-            "setpoints": getattr(getattr(self.vehicle, "stats", None), "setpoints", None),
+            "setpoints": self._setpoints_received(),
             "collision": self._collision(pos, ws),
             "scene": render.scene,
             "scenario_t": self._scenario_t(),
@@ -334,6 +334,13 @@ class SimRunner:
             truth["world_objects"] = [{"id": o.object_id, "class": o.body.class_name,
                                        "position": [o.position[0], o.position[1]]} for o in ws.obstacles]
         return truth
+
+    def _setpoints_received(self) -> int | None:
+        """Velocity setpoints the vehicle has received (MAVLink targets or Tello rc commands)."""
+        stats = getattr(self.vehicle, "stats", None)
+        if isinstance(stats, dict):
+            return stats.get("rc")
+        return getattr(stats, "setpoints", None)
 
     @staticmethod
     def _collision(pos: tuple[float, float, float], ws: WorldState) -> bool:
