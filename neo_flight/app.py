@@ -79,6 +79,7 @@ class FollowMission:
         lockstep: bool = False,
         dry_run: bool = False,
         truth_hook: Callable[[Frame], dict] | None = None,
+        frame_saver: Any = None,
     ) -> None:
         self.config = config
         self.perception = perception
@@ -91,6 +92,8 @@ class FollowMission:
         self.lockstep = lockstep
         self.dry_run = dry_run
         self.truth_hook = truth_hook
+        #: Saves each camera image beside the log (recorder.save_frames) for `replay --video`.
+        self.frame_saver = frame_saver
         intr = camera_intrinsics(config.camera)
         self.filter = VipFilter(config.filter)
         self.controller = FollowController(config.follow, vfov_rad=intr.vfov_rad, pitch_rad=config.camera.pitch_rad)
@@ -330,6 +333,8 @@ class FollowMission:
             rec["reference_reliable"] = scene.reference_reliable
         if self.truth_hook is not None and frame is not None:
             rec["truth"] = self.truth_hook(frame)
+        if self.frame_saver is not None and frame is not None and frame.image is not None:
+            self.frame_saver.save_frame(frame)
         try:
             self.recorder.write(rec)
         except Exception as exc:

@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.camera import open_camera
     from neo_flight.app import FollowMission
     from neo_flight.config import load_config
-    from neo_flight.recorder import FlightRecorder
+    from neo_flight.recorder import FlightRecorder, FrameSaver
     from neo_flight.types import MonotonicClock
     from neo_flight.app import make_cue_sinks, make_link, make_perception
     from safety.stop import StopInput
@@ -37,8 +37,10 @@ def run(args: argparse.Namespace) -> int:
     perception = make_perception(cfg, clock=clock)
     stop = StopInput(cfg.safety.supervisor, stdin=sys.stdin if cfg.safety.supervisor.stop_key else None).start()
     recorder = FlightRecorder(out / "flight.jsonl", header={"config": args.config, "dry_run": args.dry_run})
+    saver = FrameSaver(out / "frames") if cfg.recorder.save_frames else None
     mission = FollowMission(cfg, perception=perception, link=link, camera=camera, clock=clock, recorder=recorder,
-                            cue_sinks=make_cue_sinks(cfg, link), stop_input=stop, dry_run=args.dry_run)
+                            cue_sinks=make_cue_sinks(cfg, link), stop_input=stop, dry_run=args.dry_run,
+                            frame_saver=saver)
     last = [0.0]
 
     def show(r) -> None:
