@@ -107,7 +107,7 @@ class Perception:
                  depth_model: Any = None, intrinsics: CameraIntrinsics | None = None, calibration: Any = None,
                  clock: Clock | None = None, reid: Any = None) -> None:
         self.config = config or FlightConfig()
-        m, est = self.config.models, self.config.estimation
+        m = self.config.models
         self.clock = clock or MonotonicClock()
         self.detector = detector if detector is not None else self._detector_from_config()
         if vip_detector is None:

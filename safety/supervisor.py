@@ -270,22 +270,20 @@ class Supervisor:
         return "follow", "follow", f"vip_acquired: VIP at {c.track.governing_distance:.1f} m"
 
     def _in_follow(self, c: "_Ctx"):
-        fs = self._airborne_failsafe(c)
-        if fs is not None:
-            return fs
-        hold = self._vip_rules(c)
-        if hold is not None:
-            return hold
-        return self._follow_or_backoff(c, "follow", "following")
+        return self._airborne(c, "following")
 
     def _in_hold(self, c: "_Ctx"):
+        return self._airborne(c, "resumed")
+
+    def _airborne(self, c: "_Ctx", cause: str):
+        """Follow and hold share their rules: failsafes first, then the VIP's, then follow."""
         fs = self._airborne_failsafe(c)
         if fs is not None:
             return fs
         hold = self._vip_rules(c)
         if hold is not None:
             return hold
-        return self._follow_or_backoff(c, "follow", "resumed")
+        return self._follow_or_backoff(c, "follow", cause)
 
     def _in_land(self, c: "_Ctx"):
         cfg, tel = self.config, c.tel

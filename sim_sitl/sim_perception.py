@@ -8,7 +8,7 @@ reported magnitudes and each names the figure it reproduces. Randomness comes fr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping
 
 import cv2

@@ -8,7 +8,7 @@ only randomness, a small gait speed fluctuation, comes from the seed) and `at(t)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np

@@ -9,11 +9,9 @@ import sys
 
 import cv2
 import numpy as np
-import pytest
 import yaml
 
 from neo_flight.geometry import camera_intrinsics
-from neo_flight.config import CameraConfig
 from sim_sitl.mavlink_vehicle import MavlinkVehicle
 from sim_sitl.render import DronePose, Renderer
 from sim_sitl.scenario import load_scenario

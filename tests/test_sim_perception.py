@@ -148,7 +148,7 @@ def test_geometric_overestimates_a_truncated_bystander_neo_does_not():
     by = ObstacleSpec(id="b", kind="bystander", position=[0.0, 0.0], height_m=1.75)
     w = World(WorldSpec(vip=VipSpec(start=[-30.0, 0.0]), obstacles=[by])).at(0.0)
     dm = SimDepthModel(DepthParams(size=[640, 192]))
-    neo_lines, errs = [], {}
+    errs = {}
     for d in (2.0, 4.0):  # 2 m: feet cut by the frame's bottom edge; 4 m: whole
         f = R.render(0.0, DronePose((-d - 0.14, 0.0, -1.5), 0.0), w).to_frame(0)
         o = f.meta["truth"].get("b")

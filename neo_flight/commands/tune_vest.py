@@ -20,7 +20,7 @@ def _run(args: argparse.Namespace) -> int:
     import cv2
     import yaml
 
-    from neo_flight.config import VestConfig, config_from_mapping, config_to_mapping, load_config
+    from neo_flight.config import config_from_mapping, config_to_mapping, load_config
     from neo_flight.errors import InvalidInputError
     from neo_flight.perception.vest import VestDetector, hsv_ranges_from_pixels
 

@@ -13,7 +13,6 @@
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -21,7 +20,7 @@ import numpy as np
 
 from neo_flight.errors import ModelError
 from neo_flight.perception.letterbox import Letterbox, as_bgr_image
-from neo_flight.perception.onnx_session import create_session, model_info, static_dim
+from neo_flight.perception.onnx_session import create_session, model_info, run_timed, static_dim
 from neo_flight.types import DepthMap
 
 __all__ = ["OnnxDepthModel", "disp_to_depth", "DEPTH_KINDS"]
@@ -120,12 +119,5 @@ class OnnxDepthModel:
 
     def infer(self, frame: Any) -> DepthMap:
         """The depth map of a `Frame` or BGR ndarray."""
-        t0 = time.perf_counter()
-        blob, size = self.preprocess(frame)
-        t1 = time.perf_counter()
-        out = self.infer_blob(blob)
-        t2 = time.perf_counter()
-        dm = self.postprocess(out, size)
-        t3 = time.perf_counter()
-        self.last_timings = {"preprocess": t1 - t0, "inference": t2 - t1, "postprocess": t3 - t2}
+        dm, self.last_timings = run_timed(self.preprocess, self.infer_blob, self.postprocess, frame)
         return dm

@@ -5,11 +5,13 @@ Every failure to load or every model that does not fit what the caller expects b
 """
 from __future__ import annotations
 
+import time
+
 import ast
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from neo_flight.errors import ModelError
 
@@ -154,3 +156,16 @@ def guess_detector_layout(input_shape: Sequence[Any], output_shape: Sequence[Any
     if b is not None and a is None:
         return "yolox" if b > 5 else None
     return None
+
+
+def run_timed(preprocess: Callable[[Any], tuple[Any, Any]], infer: Callable[[Any], Any],
+              postprocess: Callable[[Any, Any], Any], frame: Any) -> tuple[Any, dict[str, float]]:
+    """preprocess -> infer -> postprocess on one frame, with each step's seconds."""
+    t0 = time.perf_counter()
+    blob, meta = preprocess(frame)
+    t1 = time.perf_counter()
+    out = infer(blob)
+    t2 = time.perf_counter()
+    result = postprocess(out, meta)
+    t3 = time.perf_counter()
+    return result, {"preprocess": t1 - t0, "inference": t2 - t1, "postprocess": t3 - t2}

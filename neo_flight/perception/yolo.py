@@ -11,7 +11,6 @@ All three share `detect(frame) -> list[Detection]` in frame pixels. Layouts:
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -26,6 +25,7 @@ from neo_flight.perception.onnx_session import (
     create_session,
     guess_detector_layout,
     model_info,
+    run_timed,
     parse_names,
     static_dim,
 )
@@ -258,12 +258,5 @@ class OnnxYoloDetector:
 
     def detect(self, frame: Any) -> list[Detection]:
         """Detections in frame pixels, best first."""
-        t0 = time.perf_counter()
-        blob, meta = self.preprocess(frame)
-        t1 = time.perf_counter()
-        out = self.infer(blob)
-        t2 = time.perf_counter()
-        dets = self.postprocess(out, meta)
-        t3 = time.perf_counter()
-        self.last_timings = {"preprocess": t1 - t0, "inference": t2 - t1, "postprocess": t3 - t2}
+        dets, self.last_timings = run_timed(self.preprocess, self.infer, self.postprocess, frame)
         return dets
