@@ -195,6 +195,9 @@ class FollowController:
                     # Do not let the next interval overrun the retreat budget.
                     speed = min(speed, remaining / self._last_dt)
                 vx = _slew(-speed, min(self._last.vx, 0.0), step)
+                if self._last_dt > 0.0:
+                    # the retreat bound is a hard rule: it beats the slew limit
+                    vx = max(vx, -remaining / self._last_dt)
                 reason = f"backoff: {why}"
             vz = 0.0 if band_empty else self._vz(gov, telemetry, step)
             vx = _clamp(vx, -c.backoff_speed, 0.0)

@@ -104,8 +104,8 @@ follow:
   feed_forward: 1.0      # share of the VIP's speed fed forward
   kp_alt: 1.0
   yaw_kp: 1.5
-  max_speed: 1.5         # m/s
-  max_accel: 1.0         # m/s^2
+  max_speed: 2.0         # m/s: outpaces a brisk 1.4 m/s walker with margin
+  max_accel: 1.5         # m/s^2
   max_vz: 0.5
   max_yaw_rate: 0.8      # rad/s
   backoff_speed: 0.5     # m/s when closer than d_min (the drone cannot see behind itself)
