@@ -278,32 +278,39 @@ def _setpoint_rate(frames: Sequence[Mapping[str, Any]]) -> float | None:
     return n / span if span > 0 else None
 
 
-def recalibration_effect(records: Iterable[Mapping[str, Any]], t_change: float) -> dict[str, Any]:
-    """Neo's errors after a scene change (scenario time `t_change`), before vs after its first refit.
+def recalibration_effect(records: Iterable[Mapping[str, Any]], t_change: float, t_settled: float) -> dict[str, Any]:
+    """What dynamic recalibration bought after a scene change (scenario times).
 
-    before: frames in [t_change, first recalibration); after: frames from 1 s after the last
-    recalibration that followed the change (the coefficients have settled) to the end.
+    On the same frames after the change has settled (scenario time >= `t_settled`), Neo's error
+    with the coefficients it actually used (`recalibrated`) against the error the calibration-time
+    coefficients would have given (`uncorrected`: the first frame's (m, s) applied to the same
+    scores), for the VIP and for the obstacles.
     """
     frames = [r for r in _frames(records) if r.get("truth")]
     recal_ts = [r["truth"]["scenario_t"] for r in frames
                 if r.get("recalibrated") and r["truth"].get("scenario_t", -1.0) >= t_change]
-    out: dict[str, Any] = {"change_at_s": t_change, "recalibrations_after_change": len(recal_ts)}
-    if not recal_ts:
+    coeffs = next((r["neo_coefficients"] for r in frames if r.get("neo_coefficients")), None)
+    out: dict[str, Any] = {"change_at_s": t_change, "settled_at_s": t_settled,
+                           "recalibrations_after_change": len(recal_ts),
+                           "first_recalibration_s": recal_ts[0] if recal_ts else None,
+                           "calibration_coefficients": coeffs}
+    if coeffs is None:
         return out
-    first, last = recal_ts[0], recal_ts[-1]
-    segments = {"before": lambda ts: t_change <= ts < first, "after": lambda ts: ts >= last + 1.0}
-    for name, inside in segments.items():
-        vip, obs = [], []
-        for r in frames:
-            ts = r["truth"].get("scenario_t")
-            if ts is None or not inside(ts):
-                continue
-            d_true = r["truth"].get("vip_distance_cam")
-            for e in (r.get("estimates") or {}).get("vip", []):
-                if e["method"] == "neo" and d_true is not None:
-                    vip.append(d_true - e["distance"])
-            mine = [e for e in (r.get("estimates") or {}).get("obstacles", []) if e["method"] == "neo"]
-            obs += [o["distance_cam"] - e["distance"] for e, o in match_estimates(mine, r["truth"].get("objects", []))]
-        out[name] = {"vip": error_stats(vip), "obstacles": error_stats(obs)}
-    out["first_recalibration_s"] = first
+    m0, s0 = coeffs
+    errs: dict[str, dict[str, list[float]]] = {k: {"recalibrated": [], "uncorrected": []} for k in ("vip", "obstacles")}
+    for r in frames:
+        if r["truth"].get("scenario_t", -1.0) < t_settled:
+            continue
+        est = r.get("estimates") or {}
+        d_true = r["truth"].get("vip_distance_cam")
+        for e in est.get("vip", []):
+            if e["method"] == "neo" and d_true is not None and e.get("score") is not None:
+                errs["vip"]["recalibrated"].append(d_true - e["distance"])
+                errs["vip"]["uncorrected"].append(d_true - (m0 * e["score"] + s0))
+        mine = [e for e in est.get("obstacles", []) if e["method"] == "neo" and e.get("score") is not None]
+        for e, o in match_estimates(mine, r["truth"].get("objects", [])):
+            errs["obstacles"]["recalibrated"].append(o["distance_cam"] - e["distance"])
+            errs["obstacles"]["uncorrected"].append(o["distance_cam"] - (m0 * e["score"] + s0))
+    for k, v in errs.items():
+        out[k] = {name: error_stats(x) for name, x in v.items()}
     return out

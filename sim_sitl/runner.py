@@ -497,10 +497,11 @@ class SimRunner:
 
     def _recalibration_block(self, records: list[dict]) -> dict:
         """Neo before/after its refit, for scenarios whose lighting changes."""
-        changes = [k.t_s for k in self.scenario.world.lighting if k.t_s > 0]
+        changes = [k for k in self.scenario.world.lighting if k.t_s > 0]
         if not changes:
             return {}
-        return {"recalibration": recalibration_effect(records, min(changes))}
+        first = min(changes, key=lambda k: k.t_s)
+        return {"recalibration": recalibration_effect(records, first.t_s, first.t_s + first.transition_s)}
 
     def _video_writer(self, out: Path | None) -> Any:
         if out is None:

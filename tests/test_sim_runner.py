@@ -158,7 +158,8 @@ def test_lighting_change_is_recalibrated_and_neo_improves(tmp_path):
     m = run_scenario("lighting", out_dir=tmp_path, plots=False)
     rc = m["recalibration"]
     assert rc["recalibrations_after_change"] >= 1
-    assert rc["after"]["vip"]["median_abs"] < rc["before"]["vip"]["median_abs"]
+    for who in ("vip", "obstacles"):
+        assert rc[who]["recalibrated"]["median_abs"] < rc[who]["uncorrected"]["median_abs"], who
 
 
 @pytest.mark.long
