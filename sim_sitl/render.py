@@ -230,7 +230,9 @@ class Renderer:
         self.depth_size = (int(depth_size[0]), int(depth_size[1]))
         self.depth_intrinsics = intrinsics.scaled_to(*self.depth_size)
         self.max_depth_m = float(max_depth_m)
-        self._half = intrinsics.scaled_to(max(1, intrinsics.width // 2), max(1, intrinsics.height // 2))
+        # ground and backdrop are shaded at a quarter of the frame size, then upscaled: they are
+        # smooth textures, and this is the RGB frame's cost (bodies and the vest are drawn at full size)
+        self._half = intrinsics.scaled_to(max(1, intrinsics.width // 4), max(1, intrinsics.height // 4))
         rng = np.random.default_rng(12345)
         # A fixed foliage/wall texture for the background (camera-fixed: it is far away).
         tex = rng.random((self._half.height // 8 + 1, self._half.width // 8 + 1)).astype(np.float32)

@@ -65,6 +65,8 @@ class RunOptions:
     perception: str = "sim"  # sim | onnx | vest
     duration: float | None = None
     video: bool = False
+    #: Render the RGB frame even when no consumer needs it (to benchmark the renderer).
+    rgb: bool = False
     plots: bool = True
     config: FlightConfig | None = None
     progress: Callable[["Progress"], None] | None = None
@@ -113,7 +115,7 @@ class SimRunner:
         depth_size = tuple(self.scenario.perception.depth.size)
         self.renderer = Renderer(self.intrinsics, depth_size=depth_size)  # type: ignore[arg-type]
         self.world: World = self.scenario.world_model(self.seed)
-        self.need_rgb = options.perception in ("onnx", "vest") or options.video
+        self.need_rgb = options.perception in ("onnx", "vest") or options.video or options.rgb
         self.clock: Any = MonotonicClock() if self.opts.realtime else SimClock()
         self._faults = _FaultState()
         self._t_script: float | None = None

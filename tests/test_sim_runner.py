@@ -168,3 +168,35 @@ def test_every_shipped_scenario_flies_and_lands(tmp_path, name):
     m = run_scenario(name, out_dir=tmp_path, plots=False)
     assert m["failsafe"]["outcome"] == "landed_disarmed"
     assert m["collisions"] == 0
+
+
+def test_sim_command_line_writes_every_output(tmp_path):
+    """`neo-flight sim` as a user runs it (short): metrics, report, log, tlog and the PNG plots."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "neo_flight.cli", "sim", "--duration", "4", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "realtime factor" in proc.stdout and "outcome: landed_disarmed" in proc.stdout
+    for name in ("metrics.json", "report.md", "flight.jsonl", "flight.tlog", "distance.png", "height.png",
+                 "trajectory.png", "timeline.png"):
+        assert (out / name).stat().st_size > 0, name
+    listing = subprocess.run([sys.executable, "-m", "neo_flight.cli", "sim", "--list"],
+                             capture_output=True, text=True, timeout=60)
+    for name in ("default", "obstacles", "lighting", "adversarial", "turns", "vip_lost", "link_loss",
+                 "low_battery", "second_vest"):
+        assert name in listing.stdout
+
+
+def test_sim_video_is_an_annotated_mp4(tmp_path):
+    import cv2
+
+    m, _ = _fly("default", tmp_path, duration=2.0, video=True)
+    cap = cv2.VideoCapture(str(tmp_path / "camera.mp4"))
+    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, img = cap.read()
+    cap.release()
+    assert ok and img.shape[:2] == (720, 960)
+    assert n == m["frames"]

@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", default=None, help="flight config YAML (models for --perception onnx, gains, bands)")
     p.add_argument("--duration", type=float, default=None, help="scenario seconds (default: the scenario's)")
     p.add_argument("--video", action="store_true", help="also write an annotated MP4 of the camera view")
+    p.add_argument("--rgb", action="store_true", help="render the RGB frame even when nothing needs it (benchmark)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--protocol", default="paper", choices=("paper",), help="dataset protocol (with `dataset`)")
     p.add_argument("--frames", type=int, default=None, help="dataset: frames per static setting")
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out or Path("runs") / f"{scenario.name}-{seed}")
     bar = _ProgressBar()
     opts = RunOptions(scenario=scenario, seed=seed, out_dir=out, realtime=args.realtime, vehicle=args.vehicle,
-                      link_url=args.link, perception=args.perception, duration=args.duration, video=args.video,
+                      link_url=args.link, perception=args.perception, duration=args.duration, video=args.video, rgb=args.rgb,
                       plots=not args.no_plots, config=cfg, progress=bar)
     print(f"neo-flight sim: scenario {scenario.name}, seed {seed}, vehicle {args.vehicle}, "
           f"perception {args.perception}, {'real time' if args.realtime else 'lockstep'} (Ctrl-C lands and stops)")
