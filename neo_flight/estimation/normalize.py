@@ -115,15 +115,17 @@ def _circle(arr: np.ndarray, r0: int, r1: int, c0: int, c1: int, fb: tuple[float
 def _lt(region: np.ndarray, percentile: float) -> float:
     n = region.size
     k = int(math.floor(percentile / 100.0 * (n - 1)))
-    part = np.partition(region, k, axis=None)  # one copy of the box, then partial selection
+    part = region.flatten()  # the one copy of the box; the selection then runs in place
+    part.partition(k)
+    if not math.isfinite(float(part.sum())):  # NaN or +/-inf anywhere in the box
+        _finite_or_raise(math.nan, "lt")
     v = part[k]
-    low = float(part[: k + 1].sum(dtype=np.float64))  # -inf or NaN among the nearest shows here
+    low = float(part[: k + 1].sum(dtype=np.float64))
     ties = 0
     if k + 1 < n:
         high = part[k + 1:]
-        if not math.isfinite(float(high.max())):  # NaN / +inf among the rest (max propagates NaN)
-            _finite_or_raise(math.nan, "lt")
-        ties = int(np.count_nonzero(high == v))  # scores equal to the threshold are "at" it
+        if high.min() == v:  # scores equal to the threshold are "at" it (rare for real maps)
+            ties = int(np.count_nonzero(high == v))
     return _finite_or_raise((low + float(v) * ties) / (k + 1 + ties), "lt")
 
 
