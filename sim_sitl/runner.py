@@ -342,6 +342,8 @@ class SimRunner:
         stats = getattr(self.vehicle, "stats", None)
         if isinstance(stats, dict):
             return stats.get("rc")
+        if stats is None:  # an external autopilot: count what the link sent
+            return getattr(getattr(self.link, "stats", None), "setpoints_sent", None)
         return getattr(stats, "setpoints", None)
 
     @staticmethod

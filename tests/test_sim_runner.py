@@ -200,3 +200,20 @@ def test_sim_video_is_an_annotated_mp4(tmp_path):
     cap.release()
     assert ok and img.shape[:2] == (720, 960)
     assert n == m["frames"]
+
+
+def test_external_vehicle_mode_flies_a_standalone_autopilot_over_tcp(tmp_path):
+    """`--vehicle external`: the pose comes from an autopilot's telemetry (here our own simulated
+    vehicle run standalone on tcpin, as ArduPilot SITL's port 5760 would be), in real time."""
+    from sim_sitl.mavlink_vehicle import MavlinkVehicle
+
+    veh = MavlinkVehicle("tcpin:127.0.0.1:0", time_to_ready=0.5)
+    veh.start()
+    try:
+        m, _ = _fly("default", tmp_path, vehicle="external", link_url=f"tcp:127.0.0.1:{veh.port}", duration=3.0)
+    finally:
+        veh.close()
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    assert any(e["state"] == "follow" for e in m["failsafe"]["events"])
+    assert m["follow"]["min_vip_distance_m"] >= 1.8
+    assert m["setpoint_rate_hz"] >= 10.0
