@@ -260,6 +260,7 @@ class MavlinkLink:
         self._vel = (math.nan, math.nan, math.nan)
         self._att = (math.nan, math.nan, math.nan)
         self._rel_alt: float | None = None
+        self._home_amsl: float | None = None  # GLOBAL_POSITION_INT alt - relative_alt, m
         self._battery = math.nan
         self._landed_state: int | None = None
         self._status_text = ""
@@ -460,6 +461,7 @@ class MavlinkLink:
 
     def _on_GLOBAL_POSITION_INT(self, msg: Any, now: float) -> None:
         self._rel_alt = msg.relative_alt / 1000.0
+        self._home_amsl = (msg.alt - msg.relative_alt) / 1000.0
         if math.isnan(self._vel[0]):
             self._vel = (msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
 
@@ -758,10 +760,16 @@ class MavlinkLink:
         if not math.isfinite(alt) or alt <= 0:
             raise InvalidInputError(f"take-off altitude must be a positive number of metres, got {altitude_m!r}")
         if self.autopilot == "px4":
+            # PX4 reads a COMMAND_LONG take-off altitude (param7) as AMSL, not above home.
+            if self._home_amsl is None and not self._wait_until(lambda: self._home_amsl is not None, 1.0):
+                raise LinkTimeout("PX4 take-off needs the home altitude (AMSL) from GLOBAL_POSITION_INT, "
+                                  "none received: wait for the position estimate and try again")
             with self._lock:
                 self._requested = {"AUTO.TAKEOFF", "AUTO.LOITER", self._mode}
-                self._stream_cmd = None
-            self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
+            self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                         self._home_amsl + alt)
+            with self._lock:
+                self._stream_cmd = None  # only now: a refused take-off must not leave OFFBOARD without setpoints
             return
         if self._mode != "GUIDED":
             self.set_mode("GUIDED")

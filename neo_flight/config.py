@@ -95,7 +95,7 @@ class ModelsConfig:
     vip_detector: str = F("vest", choices=("vest", "detector"))
     vip_class: str = "vip"
     reid: str | None = None
-    reid_threshold: float = F(0.75, lo=-1.0, hi=1.0)
+    reid_threshold: float = F(0.9, lo=-1.0, hi=1.0, doc="retail-0288: same person 0.98-1.00, different 0.53-0.87")
     providers: list[str] = F(factory=lambda: ["CPUExecutionProvider"])
     threads: int | None = F(None, lo=1)
     #: Run perception in a worker thread (real time); lockstep runs it inline.

@@ -30,7 +30,7 @@ models:                  # never downloaded: paths to ONNX files you bring (see 
   vip_detector: vest     # vest: colour detector, needs no weights | detector: a VIP class of the detector
   vip_class: vip
   reid: null             # person re-identification ONNX (optional identity check)
-  reid_threshold: 0.75   # cosine similarity to the enrolled VIP
+  reid_threshold: 0.9    # cosine similarity to the enrolled VIP (retail-0288: same person 0.98-1.00, others 0.53-0.87)
   providers: [CPUExecutionProvider]
   threads: null          # onnxruntime intra-op threads; null = onnxruntime's choice
   worker: true           # run perception in a worker thread (real time)

@@ -1,4 +1,12 @@
-"""A simulated ArduCopter-like multicopter speaking MAVLink 2 (GUIDED semantics) on a UDP or TCP port.
+"""A simulated multicopter speaking MAVLink 2 on a UDP or TCP port: ArduCopter-like (GUIDED) by default,
+PX4-like (OFFBOARD) with `autopilot="px4"`.
+
+PX4 flavour (as seen on v1.16 SITL): HEARTBEAT autopilot MAV_AUTOPILOT_PX4 with custom_mode
+main << 16 | sub << 24; OFFBOARD is accepted without a setpoint stream but arming in it is refused until
+`offboard_arm_stream_s` of >= 2 Hz setpoints have flowed; velocity in LOCAL_NED and BODY_NED only;
+setpoints stopping for `offboard_loss_timeout` in OFFBOARD fail safe to Position, which with no RC sticks
+holds position while descending; NAV_TAKEOFF param7 is AMSL (NaN: `px4_takeoff_alt_m`); auto-disarm after
+landing. PX4's data-link-loss action (NAV_DLL_ACT) defaults to off, so no GCS failsafe in that flavour.
 
 Lockstep: call `step(dt)` (reads every waiting packet, steps the dynamics, sends what is due).
 Real time: `start()` runs the same step from a thread at `rate_hz`. Times inside (time-to-ready,
@@ -16,18 +24,25 @@ from dataclasses import dataclass, field
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
-from drivers.mavlink import ARDUCOPTER_MODES, decode_mode, mavlink, mavutil, signing_key_bytes  # noqa: E402
+from drivers.mavlink import ARDUCOPTER_MODES, decode_mode, encode_mode, mavlink, mavutil, signing_key_bytes  # noqa: E402
 from neo_flight.errors import InvalidInputError, LinkError  # noqa: E402
 from neo_flight.types import Clock, MonotonicClock  # noqa: E402
 from sim_sitl.dynamics import MulticopterModel, VehicleParams  # noqa: E402
 
-__all__ = ["MavlinkVehicle", "VehicleStats", "SUPPORTED_MODES"]
+__all__ = ["MavlinkVehicle", "VehicleStats", "SUPPORTED_MODES", "PX4_SUPPORTED_MODES"]
 
 log = logging.getLogger(__name__)
 
 #: Modes this vehicle implements (ArduCopter numbers).
 SUPPORTED_MODES = {name: ARDUCOPTER_MODES[name] for name in ("STABILIZE", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE")}
 _NEEDS_POSITION = {"GUIDED", "LOITER", "RTL", "BRAKE"}
+#: Modes the PX4 flavour implements (HEARTBEAT custom_mode, encoded as drivers.mavlink.encode_mode does).
+PX4_SUPPORTED_MODES = {name: encode_mode("px4", name)[3] for name in (
+    "POSCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LAND", "AUTO.RTL")}
+_PX4_NEEDS_POSITION = set(PX4_SUPPORTED_MODES)
+#: What each role is called per flavour (the velocity mode, landing, return).
+_ROLE_NAMES = {"ardupilot": {"velocity": "GUIDED", "land": "LAND", "rtl": "RTL"},
+               "px4": {"velocity": "OFFBOARD", "land": "AUTO.LAND", "rtl": "AUTO.RTL"}}
 _EARTH_R = 6378137.0
 #: Default telemetry rates before anybody asks, Hz (ArduPilot's SRx defaults are a few Hz).
 _DEFAULT_RATES = {
@@ -46,6 +61,8 @@ class VehicleStats:
     setpoints: int = 0
     dropped_loss: int = 0
     ignored_setpoints: int = 0
+    #: PX4 flavour: setpoints in a frame PX4 rejects (BODY_OFFSET_NED, ...).
+    rejected_frame: int = 0
     dropped_blackout: int = 0
     commands: dict[str, int] = field(default_factory=dict)
 
@@ -75,9 +92,29 @@ class MavlinkVehicle:
         rtl_alt_m: float = 10.0,
         disarm_delay: float = 10.0,
         heartbeat_hz: float = 1.0,
+        autopilot: str = "ardupilot",
+        offboard_loss_timeout: float = 1.0,
+        offboard_arm_stream_s: float = 1.0,
+        px4_takeoff_alt_m: float = 2.5,
+        position_descent_mps: float = 0.5,
     ) -> None:
         if not 1 <= system_id <= 255 or not 1 <= gcs_sysid <= 255:
             raise InvalidInputError(f"system ids must be in 1..255, got {system_id} and {gcs_sysid}")
+        if autopilot not in ("ardupilot", "px4"):
+            raise InvalidInputError(f"autopilot must be 'ardupilot' or 'px4', got {autopilot!r}")
+        for pname, pval in (("offboard_loss_timeout", offboard_loss_timeout),
+                            ("offboard_arm_stream_s", offboard_arm_stream_s),
+                            ("px4_takeoff_alt_m", px4_takeoff_alt_m), ("position_descent_mps", position_descent_mps)):
+            if not (isinstance(pval, (int, float)) and math.isfinite(pval) and pval >= 0):
+                raise InvalidInputError(f"{pname} must be a non-negative number, got {pval!r}")
+        self.autopilot = autopilot
+        self._modes = PX4_SUPPORTED_MODES if autopilot == "px4" else SUPPORTED_MODES
+        self._needs_position = _PX4_NEEDS_POSITION if autopilot == "px4" else _NEEDS_POSITION
+        self._roles = _ROLE_NAMES[autopilot]
+        self.offboard_loss_timeout = float(offboard_loss_timeout)
+        self.offboard_arm_stream_s = float(offboard_arm_stream_s)
+        self.px4_takeoff_alt_m = float(px4_takeoff_alt_m)
+        self.position_descent_mps = float(position_descent_mps)
         self.url = url
         self.system_id = system_id
         self.component_id = component_id
@@ -99,8 +136,16 @@ class MavlinkVehicle:
         self._stop = threading.Event()
         self._closed = False
         self._t = 0.0
-        self.custom_mode = ARDUCOPTER_MODES["STABILIZE"]
+        # PX4 boots in Hold with no RC; ArduCopter in STABILIZE.
+        initial = "AUTO.LOITER" if autopilot == "px4" else "STABILIZE"
+        self.custom_mode = self._modes[initial]
+        # PX4 setpoint stream bookkeeping: when the current >= 2 Hz stream began, when OFFBOARD was entered.
+        self._stream_start_t: float | None = None
+        self._offboard_since: float | None = None
+        self._posctl_ne: tuple[float, float] | None = None
+        self._was_airborne = False
         self._last_setpoint_t: float | None = None
+        self._last_any_setpoint_t: float | None = None
         self._yaw_target: float | None = None
         self._velocity_ned: tuple[float, float, float, float] | None = None
         self._gcs_last: float | None = None
@@ -113,7 +158,7 @@ class MavlinkVehicle:
         self._next_due: dict[str, float] = {}
         self._next_hb = 0.0
         self.status_texts: list[str] = []
-        self.mode_history: list[tuple[float, str]] = [(0.0, "STABILIZE")]
+        self.mode_history: list[tuple[float, str]] = [(0.0, initial)]
         try:
             self._conn = mavutil.mavlink_connection(url, source_system=system_id, source_component=component_id)
         except Exception as exc:  # pymavlink raises OSError/ValueError for bad strings or busy ports
@@ -135,7 +180,7 @@ class MavlinkVehicle:
 
     @property
     def mode(self) -> str:
-        return decode_mode("ardupilot", self.custom_mode)
+        return decode_mode(self.autopilot, self.custom_mode)
 
     @property
     def t(self) -> float:
@@ -153,7 +198,23 @@ class MavlinkVehicle:
     def set_mode(self, name: str) -> None:
         """Change mode as a pilot's mode switch would (no MAVLink involved)."""
         with self._lock:
-            self._enter_mode(name.upper(), reason="RC")
+            self._enter_mode(self._canon(name), reason="RC")
+
+    def _canon(self, name: str) -> str:
+        """Canonical mode name for this flavour (PX4 aliases such as HOLD or POSITION resolved)."""
+        if self.autopilot == "px4":
+            try:
+                return encode_mode("px4", name)[0]
+            except InvalidInputError:
+                return str(name).upper()
+        return str(name).upper()
+
+    @property
+    def offboard_stream_ok(self) -> bool:
+        """PX4: setpoints have flowed at >= 2 Hz for offboard_arm_stream_s and are still flowing."""
+        return (self._stream_start_t is not None and self._last_any_setpoint_t is not None
+                and self._t - self._last_any_setpoint_t <= 0.5
+                and self._t - self._stream_start_t >= self.offboard_arm_stream_s)
 
     def inject_fault(self, kind: str, duration: float = 1.0, *, rate: float = 0.0,
                      direction: str = "both", seed: int = 0) -> None:
@@ -263,17 +324,21 @@ class MavlinkVehicle:
         self.stats.commands[name] = self.stats.commands.get(name, 0) + 1
         R = mavlink
         if cmd == R.MAV_CMD_DO_SET_MODE:
-            ok = self._request_mode(int(msg.param2)) if int(msg.param1) & 1 else False
+            number = int(msg.param2)
+            if self.autopilot == "px4":  # PX4: param2 main mode, param3 sub mode
+                number = (int(msg.param2) & 0xFF) << 16 | (int(msg.param3) & 0xFF) << 24
+            ok = self._request_mode(number) if int(msg.param1) & 1 else False
             self._ack(msg, R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED)
         elif cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
             self._ack(msg, self._arm_disarm(msg.param1 >= 0.5, force=abs(msg.param2 - 21196) < 0.5))
         elif cmd == R.MAV_CMD_NAV_TAKEOFF:
             self._ack(msg, self._takeoff(msg.param7))
         elif cmd == R.MAV_CMD_NAV_LAND:
-            self._enter_mode("LAND", reason="command")
+            self._enter_mode(self._roles["land"], reason="command")
             self._ack(msg, R.MAV_RESULT_ACCEPTED)
         elif cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._ack(msg, R.MAV_RESULT_ACCEPTED if self._enter_mode("RTL", reason="command") else R.MAV_RESULT_FAILED)
+            ok = self._enter_mode(self._roles["rtl"], reason="command")
+            self._ack(msg, R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED)
         elif cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
             self._ack(msg, self._set_interval(int(msg.param1), msg.param2))
         else:
@@ -290,7 +355,9 @@ class MavlinkVehicle:
     def _on_SET_POSITION_TARGET_LOCAL_NED(self, msg: Any) -> None:
         if not self._for_us(msg):
             return
-        if self.mode != "GUIDED" or not self.model.state.armed:
+        if self.autopilot == "px4" and not self._px4_setpoint_ok(msg):
+            return
+        if self.mode != self._roles["velocity"] or not self.model.state.armed:
             self.stats.ignored_setpoints += 1  # ArduCopter ignores targets outside GUIDED
             return
         mask, frame = msg.type_mask, msg.coordinate_frame
@@ -326,39 +393,61 @@ class MavlinkVehicle:
             self.model.set_position_target(n, e, d, self._yaw_target)
             return
         vn, ve = to_ned(msg.vx, msg.vy)
-        if not yaw_used and not rate_used and math.hypot(vn, ve) > 0.3:
+        if self.autopilot == "ardupilot" and not yaw_used and not rate_used and math.hypot(vn, ve) > 0.3:
             self._yaw_target = math.atan2(ve, vn)  # ArduCopter faces the direction of travel
         self._velocity_ned = (vn, ve, msg.vz, yaw_rate)
         self._last_setpoint_t = self._t
 
+    def _px4_setpoint_ok(self, msg: Any) -> bool:
+        """PX4: count a setpoint into the offboard stream (any mode) unless its frame is one PX4 rejects."""
+        if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
+            self.stats.rejected_frame += 1
+            self.stats.ignored_setpoints += 1
+            return False
+        last = self._last_any_setpoint_t
+        if last is None or self._t - last > 0.5:  # slower than 2 Hz: the stream starts over
+            self._stream_start_t = self._t
+        self._last_any_setpoint_t = self._t
+        return True
+
     # ------------------------------------------------------------------ behaviour
     def _request_mode(self, number: int) -> bool:
-        names = [n for n, v in SUPPORTED_MODES.items() if v == number]
+        names = [n for n, v in self._modes.items() if v == number]
         if not names:
-            self._text(f"Mode change to {decode_mode('ardupilot', number)} failed: unsupported")
+            self._text(f"Mode change to {decode_mode(self.autopilot, number)} failed: unsupported")
             return False
         return self._enter_mode(names[0], reason="GCS")
 
     def _enter_mode(self, name: str, reason: str) -> bool:
-        if name not in SUPPORTED_MODES:
+        if name not in self._modes:
             self._text(f"Mode change to {name} failed: unsupported")
             return False
-        if name in _NEEDS_POSITION and not self.ready:
+        if name in self._needs_position and not self.ready:
             self._text(f"Mode change to {name} failed: requires position")
             return False
-        if self.custom_mode != SUPPORTED_MODES[name]:
+        if self.custom_mode != self._modes[name]:
             self.mode_history.append((self._t, name))
-        self.custom_mode = SUPPORTED_MODES[name]
+        self.custom_mode = self._modes[name]
+        self._offboard_since = self._t if name == "OFFBOARD" else None
+        self._posctl_ne = None
         self._velocity_ned = None
         self._last_setpoint_t = None
         self._yaw_target = None
         self._rtl_landing = False
         st = self.model.state
-        if name == "LAND":
+        if name in ("LAND", "AUTO.LAND"):
             self.model.land()
-        elif name in ("GUIDED", "LOITER", "BRAKE", "STABILIZE"):
+        elif name in ("GUIDED", "LOITER", "BRAKE", "STABILIZE", "OFFBOARD", "AUTO.LOITER"):
             self.model.hold()
-        elif name == "RTL":
+        elif name == "POSCTL":
+            self.model.hold()
+            self._posctl_ne = (st.position[0], st.position[1])
+        elif name == "AUTO.TAKEOFF":
+            if st.armed and st.on_ground:
+                self.model.takeoff(self.px4_takeoff_alt_m)
+            else:
+                self.model.hold()
+        elif name in ("RTL", "AUTO.RTL"):
             alt = max(st.altitude, self.rtl_alt_m)
             self.model.set_position_target(self.model.home[0], self.model.home[1], self.model.home[2] - alt)
         log.info("vehicle mode %s (%s)", name, reason)
@@ -374,6 +463,8 @@ class MavlinkVehicle:
             return mavlink.MAV_RESULT_ACCEPTED
         if st.armed:
             return mavlink.MAV_RESULT_ACCEPTED
+        if self.autopilot == "px4":
+            return self._px4_arm()
         if not self.ready:
             self._text("PreArm: Need Position Estimate")
             return mavlink.MAV_RESULT_FAILED
@@ -385,7 +476,41 @@ class MavlinkVehicle:
         self._text("Arming motors", mavlink.MAV_SEVERITY_INFO)
         return mavlink.MAV_RESULT_ACCEPTED
 
+    def _px4_arm(self) -> int:
+        """PX4's arming checks: position estimate, an armable mode, and in OFFBOARD a live setpoint stream."""
+        if not self.ready:
+            self._text("Arming denied: resolve system health failures")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.mode not in ("POSCTL", "AUTO.LOITER", "OFFBOARD", "AUTO.TAKEOFF"):
+            self._text(f"Arming denied: not possible in {self.mode}")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if self.mode == "OFFBOARD" and not self.offboard_stream_ok:
+            self._text("Arming denied: resolve system health failures")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        self.model.arm()
+        self._armed_idle_since = self._t
+        self._was_airborne = False
+        self._text("Armed by external command", mavlink.MAV_SEVERITY_INFO)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _px4_takeoff(self, alt_amsl: float) -> int:
+        """PX4: NAV_TAKEOFF param7 is AMSL (NaN: the default take-off altitude); switches to AUTO.TAKEOFF."""
+        st = self.model.state
+        if not st.armed:
+            self._text("Takeoff denied: disarmed")
+            return mavlink.MAV_RESULT_DENIED
+        rel = self.px4_takeoff_alt_m if not math.isfinite(alt_amsl) else alt_amsl - self.home_alt_m
+        if rel <= st.altitude + 0.1:
+            self._text("Takeoff altitude below current altitude")
+            return mavlink.MAV_RESULT_DENIED
+        if not self._enter_mode("AUTO.TAKEOFF", reason="command"):
+            return mavlink.MAV_RESULT_FAILED
+        self.model.takeoff(rel)
+        return mavlink.MAV_RESULT_ACCEPTED
+
     def _takeoff(self, alt: float) -> int:
+        if self.autopilot == "px4":
+            return self._px4_takeoff(alt)
         st = self.model.state
         if self.mode != "GUIDED" or not st.armed:
             self._text("Takeoff: needs GUIDED and armed")
@@ -411,6 +536,9 @@ class MavlinkVehicle:
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _behave(self) -> None:
+        if self.autopilot == "px4":
+            self._behave_px4()
+            return
         st = self.model.state
         mode = self.mode
         # Guided timeout: a velocity target older than guided_timeout is dropped and the vehicle stops.
@@ -452,6 +580,50 @@ class MavlinkVehicle:
         elif st.armed and self._armed_idle_since is None:
             self._armed_idle_since = self._t
 
+    def _behave_px4(self) -> None:
+        """PX4: offboard loss failsafe, Position mode without sticks, take-off/RTL progress, land disarm."""
+        st = self.model.state
+        mode = self.mode
+        if mode == "OFFBOARD" and st.armed:
+            since = self._last_any_setpoint_t if self._last_any_setpoint_t is not None else -math.inf
+            since = max(since, self._offboard_since if self._offboard_since is not None else -math.inf)
+            if self._t - since > self.offboard_loss_timeout:
+                self._text("Failsafe activated: no offboard signal", mavlink.MAV_SEVERITY_CRITICAL)
+                self._enter_mode("POSCTL", reason="offboard loss")
+                mode = self.mode
+            elif self._velocity_ned is not None:
+                vn, ve, vd, yr = self._velocity_ned
+                if self._yaw_target is not None:
+                    yr = 2.0 * ((self._yaw_target - st.yaw + math.pi) % (2 * math.pi) - math.pi)
+                self.model.set_velocity_ned(vn, ve, vd, yr)
+        if mode == "POSCTL" and st.armed and not st.on_ground and self._posctl_ne is not None:
+            # Position mode with centred (absent) sticks: PX4 holds horizontally and sinks; no RC -> descent.
+            kp = self.model.params.position_gain
+            n0, e0 = self._posctl_ne
+            self.model.set_velocity_ned(kp * (n0 - st.position[0]), kp * (e0 - st.position[1]),
+                                        self.position_descent_mps, 0.0)
+        if mode == "AUTO.TAKEOFF" and st.armed and not st.on_ground and st.control == "hold":
+            self._enter_mode("AUTO.LOITER", reason="takeoff complete")  # PX4 loiters after its take-off
+        if mode == "AUTO.RTL" and not self._rtl_landing and st.armed:
+            if math.hypot(st.position[0] - self.model.home[0], st.position[1] - self.model.home[1]) < 0.5:
+                self._rtl_landing = True
+                self.model.land()
+        if st.armed and not st.on_ground:
+            self._was_airborne = True
+        # Land detector: disarm shortly after touchdown (COM_DISARM_LAND), or after sitting armed (COM_DISARM_PRFLT).
+        if st.armed and st.landed:
+            if self._armed_idle_since is None:
+                self._armed_idle_since = self._t
+            idle = self._t - self._armed_idle_since
+            if self._was_airborne and idle > 0.5:
+                self.model.disarm()
+                self._text("Landing detected, disarmed", mavlink.MAV_SEVERITY_INFO)
+            elif not self._was_airborne and self.disarm_delay > 0 and idle > self.disarm_delay:
+                self.model.disarm()
+                self._text("Disarmed: not taken off", mavlink.MAV_SEVERITY_INFO)
+        elif st.armed:
+            self._armed_idle_since = None
+
     # ------------------------------------------------------------------ telemetry
     def _telemetry(self) -> None:
         if self._t >= self._next_hb:
@@ -459,8 +631,8 @@ class MavlinkVehicle:
             st = self.model.state
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if st.armed else 0)
             status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY
-            self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                       base, self.custom_mode, status)
+            autopilot = mavlink.MAV_AUTOPILOT_PX4 if self.autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR, autopilot, base, self.custom_mode, status)
         for name, rate in self._rates.items():
             if rate <= 0:
                 continue
