@@ -432,35 +432,24 @@ class SimRunner:
         fps = self.scenario.fps
         t0 = self.clock.now()
         i = 0
-        stop_asked = False
+        stop_asked, stop_at = False, 0.0
         landed_since: float | None = None
+        interrupted = False
         while True:
-            self._advance_to(t0 + (i + 1) / fps)
-            now = self.clock.now()
-            if self._t_script is None and mission.state == "follow":
-                self._t_script = now
-                log.info("VIP told 'following' at t=%.2f s: scenario time starts", now)
-            ts = self._scenario_t()
-            # the VIP stands still before "following" and after the end ("stopping, landing")
-            self._world_state = self.world.at(min(ts, self.duration))
-            pos, yaw = self._drone_pose()
-            cam = (pos[0], pos[1], pos[2] - CAMERA_MOUNT_M)
-            render = self.renderer.render(now, DronePose(cam, yaw, self.cfg.camera.pitch_rad), self._world_state,
-                                          rgb=self.need_rgb)
-            frame = render.to_frame(i)
-            if self._t_script is not None:
-                frame = self._apply_faults(ts, frame)
-            result = mission.step(frame)
-            if video is not None and render.image is not None and mission.recorder is not None:
-                video.add(render.image, result)
-            if self.opts.progress is not None and i % max(1, int(fps // 4)) == 0:
-                self.opts.progress(Progress(now - t0, ts, self.duration, result.state,
-                                            result.track.distance if result.track else None,
-                                            math.hypot(self._world_state.vip.position[0] - pos[0],
-                                                       self._world_state.vip.position[1] - pos[1]),
-                                            len(result.hazards), result.reason))
+            try:
+                done = self._tick(i, t0, fps, video)
+            except KeyboardInterrupt:
+                if interrupted:
+                    raise  # a second Ctrl-C: give up at once
+                interrupted = True
+                log.warning("Ctrl-C: landing the drone first (Ctrl-C again to abort)")
+                mission.request_stop("Ctrl-C")
+                stop_asked, stop_at = True, self.clock.now()
+                continue
             i += 1
-            if result.state == "landed":
+            now = self.clock.now()
+            ts = self._scenario_t()
+            if done:
                 landed_since = landed_since if landed_since is not None else now
                 if now - landed_since > 1.0 and not self._armed():
                     break
@@ -475,6 +464,36 @@ class SimRunner:
             if self._t_script is not None and ts > self.duration + LAND_GRACE_S + 5:
                 break
         self._sim_seconds = self.clock.now() - t0
+
+    def _tick(self, i: int, t0: float, fps: float, video: Any) -> bool:
+        """One frame: advance the world and vehicle, render, step the mission; True once landed."""
+        mission = self.mission
+        assert mission is not None
+        self._advance_to(t0 + (i + 1) / fps)
+        now = self.clock.now()
+        if self._t_script is None and mission.state == "follow":
+            self._t_script = now
+            log.info("VIP told 'following' at t=%.2f s: scenario time starts", now)
+        ts = self._scenario_t()
+        # the VIP stands still before "following" and after the end ("stopping, landing")
+        self._world_state = self.world.at(min(ts, self.duration))
+        pos, yaw = self._drone_pose()
+        cam = (pos[0], pos[1], pos[2] - CAMERA_MOUNT_M)
+        render = self.renderer.render(now, DronePose(cam, yaw, self.cfg.camera.pitch_rad), self._world_state,
+                                      rgb=self.need_rgb)
+        frame = render.to_frame(i)
+        if self._t_script is not None:
+            frame = self._apply_faults(ts, frame)
+        result = mission.step(frame)
+        if video is not None and render.image is not None and mission.recorder is not None:
+            video.add(render.image, result)
+        if self.opts.progress is not None and i % max(1, int(fps // 4)) == 0:
+            self.opts.progress(Progress(now - t0, ts, self.duration, result.state,
+                                        result.track.distance if result.track else None,
+                                        math.hypot(self._world_state.vip.position[0] - pos[0],
+                                                   self._world_state.vip.position[1] - pos[1]),
+                                        len(result.hazards), result.reason))
+        return result.state == "landed"
 
     def _armed(self) -> bool:
         if self.vehicle is not None:

@@ -217,3 +217,21 @@ def test_external_vehicle_mode_flies_a_standalone_autopilot_over_tcp(tmp_path):
     assert any(e["state"] == "follow" for e in m["failsafe"]["events"])
     assert m["follow"]["min_vip_distance_m"] >= 1.8
     assert m["setpoint_rate_hz"] >= 10.0
+
+
+def test_ctrl_c_lands_the_drone_before_the_run_ends(tmp_path):
+    """A Ctrl-C (KeyboardInterrupt raised inside the loop, as SIGINT would) lands first, then ends."""
+    fired = []
+
+    def progress(p):
+        if p.state == "follow" and p.scenario_t > 2.0 and not fired:
+            fired.append(p.sim_t)
+            raise KeyboardInterrupt
+
+    m, _ = _fly("default", tmp_path, duration=30.0, progress=progress)
+    assert fired
+    assert m["failsafe"]["outcome"] == "landed_disarmed"
+    land = [e for e in m["failsafe"]["events"] if e["state"] == "land"]
+    assert land and land[0]["reason"].startswith("operator_stop")
+    assert land[0]["t"] - fired[0] < 1.0  # landing began at the interrupt, not at the scenario's end
+    assert m["sim_seconds"] < fired[0] + 20.0  # it did not fly on to the scenario's end

@@ -168,6 +168,11 @@ def test_connect_takeoff_fly_land(flight):
         link.send_velocity(VelocityCommand(0, 0, 0, 0.8))
         time.sleep(0.05)
     assert veh.state.yaw > yaw0 + 0.3
+    # stop turning first: the 10 Hz state lags a turning vehicle by up to 0.08 rad at 0.8 rad/s
+    end = time.monotonic() + 0.8
+    while time.monotonic() < end:
+        link.send_velocity(VelocityCommand(0, 0, 0, 0))
+        time.sleep(0.05)
     assert link.telemetry().yaw == pytest.approx(veh.state.yaw, abs=math.radians(3))
 
     link.land()
