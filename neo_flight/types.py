@@ -32,6 +32,7 @@ __all__ = [
     "MonotonicClock",
     "SimClock",
     "TRACK_STATUSES",
+    "finite_number",
     "VIP_SOURCES",
     "HAZARD_LEVELS",
 ]
@@ -44,7 +45,8 @@ VIP_SOURCES = ("regression", "neo", "geometric")
 HAZARD_LEVELS = ("imminent", "caution")
 
 
-def _finite(name: str, value: float) -> float:
+def finite_number(name: str, value: float) -> float:
+    """`value` as a finite float, or `InvalidInputError` naming `name`."""
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
@@ -65,7 +67,7 @@ class Box:
 
     def __post_init__(self) -> None:
         for name in ("x1", "y1", "x2", "y2"):
-            object.__setattr__(self, name, _finite(f"Box.{name}", getattr(self, name)))
+            object.__setattr__(self, name, finite_number(f"Box.{name}", getattr(self, name)))
         if not (self.x2 > self.x1 and self.y2 > self.y1):
             raise InvalidInputError(
                 f"Box needs x2 > x1 and y2 > y1, got ({self.x1}, {self.y1}, {self.x2}, {self.y2})"
@@ -143,7 +145,7 @@ class CameraIntrinsics:
         if int(self.width) <= 0 or int(self.height) <= 0:
             raise InvalidInputError(f"camera size must be positive, got {self.width}x{self.height}")
         for name in ("fx", "fy", "cx", "cy"):
-            _finite(f"CameraIntrinsics.{name}", getattr(self, name))
+            finite_number(f"CameraIntrinsics.{name}", getattr(self, name))
         if self.fx <= 0 or self.fy <= 0:
             raise InvalidInputError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
 
@@ -152,7 +154,7 @@ class CameraIntrinsics:
         cls, width: int, height: int, fov_deg: float, axis: str = "diagonal"
     ) -> "CameraIntrinsics":
         """Square-pixel intrinsics from a field of view along `axis` (diagonal, horizontal, vertical)."""
-        fov = math.radians(_finite("fov_deg", fov_deg))
+        fov = math.radians(finite_number("fov_deg", fov_deg))
         if not 0.0 < fov < math.pi:
             raise InvalidInputError(f"fov_deg must be in (0, 180), got {fov_deg}")
         size = {
@@ -371,7 +373,7 @@ class VelocityCommand:
 
     def __post_init__(self) -> None:
         for name in ("vx", "vy", "vz", "yaw_rate"):
-            object.__setattr__(self, name, _finite(f"VelocityCommand.{name}", getattr(self, name)))
+            object.__setattr__(self, name, finite_number(f"VelocityCommand.{name}", getattr(self, name)))
 
     @classmethod
     def zero(cls, t: float | None = None, reason: str = "hold") -> "VelocityCommand":

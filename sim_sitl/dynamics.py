@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, replace
 
 from neo_flight.errors import InvalidInputError
+from neo_flight.types import finite_number
 
 __all__ = ["VehicleParams", "VehicleState", "MulticopterModel", "GRAVITY", "CONTROL_MODES"]
 
@@ -124,14 +125,6 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _num(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be a number, got {value!r}") from exc
-    if not math.isfinite(v):
-        raise InvalidInputError(f"{name} must be finite, got {value!r}")
-    return v
 
 
 class MulticopterModel:
@@ -146,11 +139,11 @@ class MulticopterModel:
         t: float = 0.0,
     ) -> None:
         self.params = params or VehicleParams()
-        self.home = tuple(_num("home", h) for h in home)
+        self.home = tuple(finite_number("home", h) for h in home)
         self._t = float(t)
         self._pos = list(self.home)
         self._vel = [0.0, 0.0, 0.0]
-        self._yaw = _wrap(_num("yaw", yaw))
+        self._yaw = _wrap(finite_number("yaw", yaw))
         self._yaw_rate = 0.0
         self._roll = 0.0
         self._pitch = 0.0
@@ -168,7 +161,7 @@ class MulticopterModel:
     # ------------------------------------------------------------------ inputs
     def sag_battery(self, drop_pct: float) -> None:
         """Lose `drop_pct` percentage points of battery at once (a cell sagging under load)."""
-        self._battery = max(0.0, self._battery - max(0.0, _num("drop_pct", drop_pct)))
+        self._battery = max(0.0, self._battery - max(0.0, finite_number("drop_pct", drop_pct)))
 
     @property
     def wind(self) -> tuple[float, float, float]:
@@ -179,7 +172,7 @@ class MulticopterModel:
     def wind(self, value: tuple[float, float, float]) -> None:
         if len(value) != 3:
             raise InvalidInputError(f"wind must be (north, east, down) m/s, got {value!r}")
-        self._wind = tuple(_num("wind", w) for w in value)
+        self._wind = tuple(finite_number("wind", w) for w in value)
 
     def arm(self) -> None:
         self._armed = True
@@ -193,15 +186,15 @@ class MulticopterModel:
 
     def set_velocity_ned(self, vn: float, ve: float, vd: float, yaw_rate: float = 0.0) -> None:
         """Track a NED velocity (m/s) and a yaw rate (rad/s, positive clockwise from above)."""
-        self._target_v = (_num("vn", vn), _num("ve", ve), _num("vd", vd))
-        self._target_yaw_rate = _num("yaw_rate", yaw_rate)
+        self._target_v = (finite_number("vn", vn), finite_number("ve", ve), finite_number("vd", vd))
+        self._target_yaw_rate = finite_number("yaw_rate", yaw_rate)
         self._target_yaw = None
         self._control = "velocity_ned"
 
     def set_velocity_body(self, vx: float, vy: float, vz: float, yaw_rate: float = 0.0) -> None:
         """Track a velocity in the body-yaw frame (forward, right, down), re-rotated as the vehicle turns."""
-        self._target_v = (_num("vx", vx), _num("vy", vy), _num("vz", vz))
-        self._target_yaw_rate = _num("yaw_rate", yaw_rate)
+        self._target_v = (finite_number("vx", vx), finite_number("vy", vy), finite_number("vz", vz))
+        self._target_yaw_rate = finite_number("yaw_rate", yaw_rate)
         self._target_yaw = None
         self._control = "velocity_body"
 
@@ -209,14 +202,14 @@ class MulticopterModel:
         self, north: float, east: float, down: float, yaw: float | None = None
     ) -> None:
         """Fly to a NED position (m) and optionally turn to a heading (rad)."""
-        self._target_pos = (_num("north", north), _num("east", east), _num("down", down))
-        self._target_yaw = None if yaw is None else _wrap(_num("yaw", yaw))
+        self._target_pos = (finite_number("north", north), finite_number("east", east), finite_number("down", down))
+        self._target_yaw = None if yaw is None else _wrap(finite_number("yaw", yaw))
         self._target_yaw_rate = 0.0
         self._control = "position"
 
     def takeoff(self, altitude_m: float) -> None:
         """Climb vertically to `altitude_m` above home's ground, then hold there."""
-        alt = _num("altitude_m", altitude_m)
+        alt = finite_number("altitude_m", altitude_m)
         if alt <= 0:
             raise InvalidInputError(f"take-off altitude must be positive, got {alt} m")
         if not self._armed:
@@ -269,7 +262,7 @@ class MulticopterModel:
     # ------------------------------------------------------------------ integration
     def step(self, dt: float) -> VehicleState:
         """Advance the model by dt seconds (integrated in fixed substeps) and return the new state."""
-        dt = _num("dt", dt)
+        dt = finite_number("dt", dt)
         if dt < 0:
             raise InvalidInputError(f"dt must not be negative, got {dt}")
         remaining = dt
