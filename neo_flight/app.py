@@ -15,6 +15,7 @@ from typing import Any, Callable, Iterable, Sequence
 from controllers.follow import FollowController
 from controllers.kalman import VipFilter
 from neo_flight.config import FlightConfig, LinkConfig
+from neo_flight.estimation import choose_per_detection
 from neo_flight.errors import LinkError, NeoFlightError
 from neo_flight.geometry import camera_intrinsics
 from neo_flight.recorder import FlightRecorder
@@ -203,7 +204,7 @@ class FollowMission:
             return list(self.zones.current()) if hasattr(self.zones, "current") else [], None
         method = self.config.safety.zones.method
         vip = _pick(scene.vip_estimates, method)
-        obstacles = _preferred(scene.obstacles, method)
+        obstacles = choose_per_detection(scene.obstacles, method)
         try:
             update = self.zones.update(t, vip, obstacles)
         except Exception as exc:
@@ -404,16 +405,6 @@ def _pick(estimates: Sequence[ObjectEstimate], method: str) -> ObjectEstimate | 
         if e.method == method:
             return e
     return estimates[0] if estimates else None
-
-
-def _preferred(estimates: Sequence[ObjectEstimate], method: str) -> list[ObjectEstimate]:
-    """One estimate per detected obstacle: the configured method's, else the first other one."""
-    chosen: dict[int, ObjectEstimate] = {}
-    for e in estimates:
-        key = id(e.detection)
-        if key not in chosen or (e.method == method and chosen[key].method != method):
-            chosen[key] = e
-    return list(chosen.values())
 
 
 def _est(e: ObjectEstimate) -> dict:

@@ -2,6 +2,7 @@
 
 Imports only numpy and the leaf modules neo_flight.types / errors / config / geometry.
 """
+from neo_flight.estimation.choice import choose_estimate, choose_per_detection
 from neo_flight.estimation.geometric import (
     DEFAULT_CLASS_HEIGHTS,
     FocalEstimate,
@@ -33,4 +34,6 @@ __all__ = [
     "PairResult",
     "Recalibrator",
     "new_sample_count",
+    "choose_estimate",
+    "choose_per_detection",
 ]
