@@ -33,6 +33,9 @@ world:
     - {id: scooter1, kind: scooter, position: [46.4, 14.1], yaw_deg: 30.0, height_m: 1.14}
   lighting:              # scene from t_s on, blended in over transition_s
     - {t_s: 0.0, scene: AM_Simple}
+perception:
+  depth:
+    size: [640, 192]     # Monodepth2's mono_640x192, the common onboard model (1024x320 is the paper's)
 faults: []               # see link_loss.yaml for the fault schema
 expect:
   outcome: completed
