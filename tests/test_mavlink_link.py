@@ -13,8 +13,8 @@ from drivers.mavlink import MavlinkLink, decode_mode, encode_mode, mavlink, mavu
 from neo_flight.errors import CommandRejected, InvalidInputError, LinkTimeout
 from neo_flight.types import SimClock, VelocityCommand
 from sim_sitl.mavlink_vehicle import MavlinkVehicle
+from lockstep_rig import DT, LockstepFlying
 
-DT = 0.01
 
 
 class Relay:
@@ -70,7 +70,7 @@ class Relay:
         self.back.close()
 
 
-class Rig:
+class Rig(LockstepFlying):
     """A SimClock, one vehicle and one lockstep link, all stepped together."""
 
     def __init__(self, vehicle_kw: dict | None = None, link_kw: dict | None = None,
@@ -96,20 +96,6 @@ class Rig:
         if self.relay:
             self.relay.pump()
         self.clock.advance(dt)
-
-    def run(self, seconds: float, cmd: VelocityCommand | None = None) -> None:
-        """Fly for `seconds`, re-sending `cmd` every 0.1 s as a mission loop would."""
-        end = self.clock.now() + seconds
-        next_cmd = self.clock.now()
-        while self.clock.now() < end:
-            if cmd is not None and self.clock.now() >= next_cmd:
-                self.link.send_velocity(VelocityCommand(cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate, t=self.clock.now()))
-                next_cmd += 0.1
-            self.link.service()
-            self.idle(DT)
-
-    def wait(self, pred, seconds: float) -> bool:
-        return self.link._wait_until(pred, seconds)
 
     def fly_up(self, alt: float = 2.0) -> None:
         self.link.connect(timeout=3.0)

@@ -9,14 +9,14 @@ from drivers.mavlink import VELOCITY_TYPE_MASK, MavlinkLink, mavlink
 from neo_flight.errors import CommandRejected
 from neo_flight.types import SimClock, VelocityCommand
 from sim_sitl.mavlink_vehicle import MavlinkVehicle
+from lockstep_rig import DT, LockstepFlying
 
-DT = 0.01
 # PX4 v1.16 HEARTBEAT custom_mode values as seen on SITL (issue 8), stated independently of encode_mode.
 PX4_CUSTOM = {"OFFBOARD": 0x00060000, "AUTO.LOITER": 0x03040000, "POSCTL": 0x00030000,
               "AUTO.LAND": 0x06040000, "AUTO.TAKEOFF": 0x02040000, "AUTO.RTL": 0x05040000}
 
 
-class Rig:
+class Rig(LockstepFlying):
     """A SimClock, one PX4-flavoured vehicle and one lockstep link, stepped together."""
 
     def __init__(self, vehicle_kw: dict | None = None, link_kw: dict | None = None) -> None:
@@ -32,20 +32,6 @@ class Rig:
     def idle(self, dt: float) -> None:
         self.vehicle.step(dt)
         self.clock.advance(dt)
-
-    def run(self, seconds: float, cmd: VelocityCommand | None = None) -> None:
-        """Fly for `seconds`, re-sending `cmd` every 0.1 s as a mission loop would."""
-        end = self.clock.now() + seconds
-        next_cmd = self.clock.now()
-        while self.clock.now() < end:
-            if cmd is not None and self.clock.now() >= next_cmd:
-                self.link.send_velocity(VelocityCommand(cmd.vx, cmd.vy, cmd.vz, cmd.yaw_rate, t=self.clock.now()))
-                next_cmd += 0.1
-            self.link.service()
-            self.idle(DT)
-
-    def wait(self, pred, seconds: float) -> bool:
-        return self.link._wait_until(pred, seconds)
 
     def fly_up(self, alt: float = 2.0) -> None:
         self.link.connect(timeout=3.0)
