@@ -93,6 +93,9 @@ def create_session(model_path: str | Path, *, providers: Sequence[str] | None = 
         so.intra_op_num_threads = int(threads)
         so.inter_op_num_threads = 1
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    # Idle intra-op threads must not spin after a run: on a small companion computer they would
+    # steal the cores that pre/post-processing, estimation and the control loop need next.
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         return ort.InferenceSession(str(p), so, providers=_providers(providers))
     except Exception as exc:  # onnxruntime raises its own untyped errors
