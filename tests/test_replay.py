@@ -11,6 +11,7 @@ import pytest
 
 from neo_flight.cli import main
 from neo_flight.recorder import FlightRecorder, FrameSaver
+from video_frames import read_video_frames
 
 ROOT = Path(__file__).resolve().parents[1]
 FPS = 10.0
@@ -134,19 +135,6 @@ def write_flight(folder: Path, every: int = 1, truth: bool = True) -> tuple[Path
     return log, records, saver.saved
 
 
-def _read_video(path):
-    cap = cv2.VideoCapture(str(path))
-    assert cap.isOpened(), f"{path} does not open"
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
-    return frames
-
-
 @pytest.fixture()
 def flight(tmp_path):
     return write_flight(tmp_path)
@@ -190,7 +178,7 @@ def test_video_from_the_frames_beside_the_log(flight, capsys):
     text = capsys.readouterr().out
     video = log.parent / "replay.mp4"
     assert f"video written: {video} ({saved} frames" in text
-    frames = _read_video(video)
+    frames = read_video_frames(video)
     assert len(frames) == saved == len(records)
     assert frames[0].shape == (H, W, 3)
     # the VIP box of a follow frame is outlined in the VIP colour (green) in the decoded video
@@ -213,7 +201,7 @@ def test_video_with_every_other_frame_recorded_and_an_explicit_frames_folder(tmp
     text = capsys.readouterr().out
     assert saved == math.ceil(len(records) / 2)
     assert f"({saved} frames, mp4v) ({len(records) - saved} records had no recorded frame)" in text
-    frames = _read_video(out / "replay.mp4")
+    frames = read_video_frames(out / "replay.mp4")
     assert len(frames) == saved and frames[0].shape == (H, W, 3)
     cap = cv2.VideoCapture(str(out / "replay.mp4"))
     assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(FPS / 2, rel=0.01)  # from the recorded capture times
@@ -284,4 +272,4 @@ def test_replay_as_a_subprocess(flight):
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "acquire -> follow" in proc.stdout and "video written" in proc.stdout
-    assert len(_read_video(log.parent / "replay.mp4")) == saved
+    assert len(read_video_frames(log.parent / "replay.mp4")) == saved

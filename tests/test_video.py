@@ -10,6 +10,7 @@ from neo_flight.video import (
     HAZARD_COLOURS, OBSTACLE_COLOUR, VIP_COLOUR, Annotator, MissionVideo, VideoWriteError, VideoWriter,
     annotate_frame, h264_available, record_from_step,
 )
+from video_frames import read_video_frames
 
 W, H = 640, 480
 VIP_BOX = (280.0, 200.0, 360.0, 440.0)
@@ -112,19 +113,6 @@ def test_annotate_rejects_a_non_image():
     assert annotate_frame(np.zeros((H, W), np.uint8), _record()).shape == (H, W, 3)
 
 
-def _read_back(path):
-    cap = cv2.VideoCapture(str(path))
-    assert cap.isOpened()
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
-    return frames
-
-
 CODECS = ["mp4v"] + (["h264"] if h264_available() else [])
 
 
@@ -138,7 +126,7 @@ def test_video_writer_round_trip(tmp_path, codec):
         for img in written:
             w.write(img)
         assert w.codec == codec
-    back = _read_back(path)
+    back = read_video_frames(path)
     assert len(back) == len(written)
     assert back[0].shape == (240, 320, 3)
     # lossy, but each frame must be the one written (and not its neighbour)
@@ -152,7 +140,7 @@ def test_video_writer_resizes_frames_of_another_size(tmp_path):
     with VideoWriter(tmp_path / "r.mp4", 5, (160, 120), codec="mp4v") as w:
         w.write(np.zeros((240, 320, 3), np.uint8))
         w.write(np.zeros((120, 160, 3), np.uint8))
-    back = _read_back(tmp_path / "r.mp4")
+    back = read_video_frames(tmp_path / "r.mp4")
     assert len(back) == 2 and back[0].shape == (120, 160, 3)
 
 
@@ -201,7 +189,7 @@ def test_mission_video_takes_step_results_and_never_raises(tmp_path):
         mv.add(_grey(), _record())
         mv.add(np.zeros((3,)), step)  # a broken frame is dropped and counted
     assert mv.failed == 1
-    back = _read_back(tmp_path / "m.mp4")
+    back = read_video_frames(tmp_path / "m.mp4")
     assert len(back) == 2
     assert _edge_colour(annotate_frame(_grey(), rec), VIP_BOX) == VIP_COLOUR
 
