@@ -108,6 +108,7 @@ class _CameraBase:
         self._index = -1
         self._last_t = -math.inf
         self._closed = False
+        self._t0: float | None = None
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -135,6 +136,19 @@ class _CameraBase:
         self._status = CameraStatus.STREAMING
         return Frame(image=image, t=t, index=self._index, intrinsics=intr, meta=meta or {})
 
+    def _paced(self, media_t: float, clock: Clock | None, timeout: float) -> float:
+        """With a clock: wait until media time `media_t` is due on it and return that due time on the clock
+        (so frames and the mission share one time base); without one: `media_t` as it is."""
+        if clock is None:
+            return media_t
+        now = clock.now()
+        if self._t0 is None:
+            self._t0 = now - media_t
+        due = self._t0 + media_t
+        # A frame not due within the caller's timeout is delivered late rather than lost.
+        clock.sleep(min(due - now, timeout))
+        return due
+
     def _check_open(self) -> None:
         if self._closed:
             raise CameraError(f"camera {self._name} is closed; open a new one to read again")
@@ -157,7 +171,8 @@ class VideoFileCamera(_CameraBase):
     """Every frame of a video file in order; `Frame.t` is the file's media time in seconds.
 
     With `realtime=True` a read waits until the frame's media time has come on `clock`
-    (replaying at recorded speed); by default frames come as fast as they are read.
+    (replaying at recorded speed) and `Frame.t` is that moment on `clock`, the time base the mission
+    predicts its track on; by default frames come as fast as they are read.
     """
 
     def __init__(
@@ -180,7 +195,6 @@ class VideoFileCamera(_CameraBase):
         self.fps = fps if math.isfinite(fps) and fps > 0 else 30.0
         self._realtime = realtime
         self._clock = clock or MonotonicClock()
-        self._t0: float | None = None
         self._status = CameraStatus.STREAMING
 
     def read(self, timeout: float = 1.0) -> Frame | None:
@@ -196,15 +210,7 @@ class VideoFileCamera(_CameraBase):
         # OpenCV reports the position after the read on some builds: fall back to index / fps
         # when the media time is absent or not advancing.
         t = pos_ms / 1000.0 if math.isfinite(pos_ms) and pos_ms >= 0 else (self._index + 1) / self.fps
-        if self._realtime:
-            now = self._clock.now()
-            if self._t0 is None:
-                self._t0 = now - t
-            wait = self._t0 + t - now
-            if wait > timeout:
-                # The frame is not due within the caller's timeout: deliver it late rather than lose it.
-                wait = timeout
-            self._clock.sleep(wait)
+        t = self._paced(t, self._clock if self._realtime else None, timeout)
         return self._make_frame(image, t, {"source": self._name})
 
     def close(self) -> None:
@@ -245,7 +251,10 @@ def _read_timestamps(path: Path, names: Sequence[str]) -> list[float]:
 
 
 class ImageFolderCamera(_CameraBase):
-    """The images of a folder in name order; times from a timestamp file or from `fps`."""
+    """The images of a folder in name order; times from a timestamp file or from `fps`.
+
+    With a `clock`, images come at their times on that clock (as `VideoFileCamera(realtime=True)`).
+    """
 
     def __init__(
         self,
@@ -254,6 +263,7 @@ class ImageFolderCamera(_CameraBase):
         fps: float = 30.0,
         timestamps: str | os.PathLike[str] | None = None,
         intrinsics: CameraIntrinsics | None = None,
+        clock: Clock | None = None,
     ) -> None:
         super().__init__(intrinsics, str(folder))
         d = Path(folder)
@@ -274,6 +284,7 @@ class ImageFolderCamera(_CameraBase):
                 raise CameraError(f"image folder fps must be positive, got {fps}")
             self._times = [i / fps for i in range(len(self._files))]
         self._next = 0
+        self._clock = clock
         #: Files that could not be decoded and were skipped.
         self.skipped = 0
         self._status = CameraStatus.STREAMING
@@ -292,7 +303,8 @@ class ImageFolderCamera(_CameraBase):
                 self.skipped += 1
                 log.warning("image %s cannot be decoded: skipped", self._files[i])
                 continue
-            return self._make_frame(image, self._times[i], {"source": str(self._files[i])})
+            t = self._paced(self._times[i], self._clock, timeout)
+            return self._make_frame(image, t, {"source": str(self._files[i])})
         self._status = CameraStatus.END_OF_STREAM
         raise EndOfStream(f"image folder {self._name} ended after {len(self._files)} images")
 
@@ -464,10 +476,12 @@ def open_camera(config: CameraConfig | None = None, *, clock: Clock | None = Non
     if "://" in src:
         return StreamCamera(src, intrinsics=intr, clock=clock, reconnect=False)
     path = Path(src).expanduser()
+    # With a clock (a flight), recorded footage plays at its recorded speed on the mission's clock, so frame
+    # times and command times share one time base; without one (perceive, eval) as fast as it decodes.
     if path.is_dir():
-        return ImageFolderCamera(path, fps=config.fps, intrinsics=intr)
+        return ImageFolderCamera(path, fps=config.fps, intrinsics=intr, clock=clock)
     if path.is_file():
-        return VideoFileCamera(path, intrinsics=intr)
+        return VideoFileCamera(path, intrinsics=intr, realtime=clock is not None, clock=clock)
     raise CameraError(
         f"camera.source {src!r} is neither 'tello', a device index, a URL, an image folder nor a video file"
     )

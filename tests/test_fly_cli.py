@@ -65,4 +65,8 @@ def test_fly_dry_run_connects_perceives_and_never_arms(tmp_path):
     # the regression is uncalibrated here, but geometric on the vest is physics: ~2.9 m
     geo = [e["distance"] for r in seen for e in r["estimates"]["vip"] if e["method"] == "geometric"]
     assert geo and 2.4 < float(np.median(geo)) < 3.4
+    # frame times and the mission's clock share one time base, so the VIP's track is live, not predicted
+    # across the gap between a file's media time and the clock (which once left it "lost")
+    statuses = [(r.get("track") or {}).get("status") for r in seen]
+    assert "tracking" in statuses, statuses[:10]
     assert any((out / "frames").glob("*.jpg"))
