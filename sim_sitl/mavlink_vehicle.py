@@ -24,10 +24,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
-from drivers.mavlink import ARDUCOPTER_MODES, decode_mode, encode_mode, mavlink, mavutil, signing_key_bytes  # noqa: E402
+from sim_sitl.vehicle_modes import ARDUCOPTER_MODES, PX4_MODES, mavlink, mavutil, mode_name, px4_canon  # noqa: E402
+from sim_sitl.vehicle_modes import signing_key as signing_key_bytes  # noqa: E402
 from neo_flight.errors import InvalidInputError, LinkError  # noqa: E402
 from neo_flight.types import Clock, MonotonicClock  # noqa: E402
 from sim_sitl.dynamics import MulticopterModel, VehicleParams  # noqa: E402
+from sim_sitl.mavlink_vehicle_px4 import Px4Behaviour  # noqa: E402
+from sim_sitl.mavlink_vehicle_telemetry import VehicleTelemetry  # noqa: E402
+from sim_sitl.vehicle_boot import FirmwareBoot  # noqa: E402
 
 __all__ = ["MavlinkVehicle", "VehicleStats", "SUPPORTED_MODES", "PX4_SUPPORTED_MODES"]
 
@@ -36,14 +40,13 @@ log = logging.getLogger(__name__)
 #: Modes this vehicle implements (ArduCopter numbers).
 SUPPORTED_MODES = {name: ARDUCOPTER_MODES[name] for name in ("STABILIZE", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE")}
 _NEEDS_POSITION = {"GUIDED", "LOITER", "RTL", "BRAKE"}
-#: Modes the PX4 flavour implements (HEARTBEAT custom_mode, encoded as drivers.mavlink.encode_mode does).
-PX4_SUPPORTED_MODES = {name: encode_mode("px4", name)[3] for name in (
+#: Modes the PX4 flavour implements (HEARTBEAT custom_mode, sim_sitl/vehicle_modes.py).
+PX4_SUPPORTED_MODES = {name: PX4_MODES[name] for name in (
     "POSCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LAND", "AUTO.RTL")}
 _PX4_NEEDS_POSITION = set(PX4_SUPPORTED_MODES)
 #: What each role is called per flavour (the velocity mode, landing, return).
 _ROLE_NAMES = {"ardupilot": {"velocity": "GUIDED", "land": "LAND", "rtl": "RTL"},
                "px4": {"velocity": "OFFBOARD", "land": "AUTO.LAND", "rtl": "AUTO.RTL"}}
-_EARTH_R = 6378137.0
 #: Default telemetry rates before anybody asks, Hz (ArduPilot's SRx defaults are a few Hz).
 _DEFAULT_RATES = {
     "ATTITUDE": 4.0, "LOCAL_POSITION_NED": 4.0, "GLOBAL_POSITION_INT": 4.0, "SYS_STATUS": 1.0,
@@ -67,7 +70,7 @@ class VehicleStats:
     commands: dict[str, int] = field(default_factory=dict)
 
 
-class MavlinkVehicle:
+class MavlinkVehicle(Px4Behaviour, VehicleTelemetry, FirmwareBoot):
     """ArduCopter-in-GUIDED look-alike over a real socket, with `MulticopterModel` dynamics."""
 
     def __init__(
@@ -76,6 +79,8 @@ class MavlinkVehicle:
         *,
         params: VehicleParams | None = None,
         time_to_ready: float = 2.0,
+        firmware_boot: bool = False,
+        boot_end_s: float = 2.0,
         guided_timeout: float = 3.0,
         gcs_timeout: float = 5.0,
         fs_gcs_enable: bool = True,
@@ -91,6 +96,7 @@ class MavlinkVehicle:
         home_alt_m: float = 488.0,
         rtl_alt_m: float = 10.0,
         disarm_delay: float = 10.0,
+        land_disarm_s: float = 0.5,
         heartbeat_hz: float = 1.0,
         autopilot: str = "ardupilot",
         offboard_loss_timeout: float = 1.0,
@@ -119,6 +125,7 @@ class MavlinkVehicle:
         self.system_id = system_id
         self.component_id = component_id
         self.time_to_ready = float(time_to_ready)
+        self.firmware_boot, self.boot_end_s, self._boot_reset_done = bool(firmware_boot), float(boot_end_s), False
         self.guided_timeout = float(guided_timeout)
         self.gcs_timeout = float(gcs_timeout)
         self.fs_gcs_enable = bool(fs_gcs_enable)
@@ -126,9 +133,10 @@ class MavlinkVehicle:
         self.home_lat, self.home_lon, self.home_alt_m = float(home_lat), float(home_lon), float(home_alt_m)
         self.rtl_alt_m = float(rtl_alt_m)
         self.disarm_delay = float(disarm_delay)
+        self.land_disarm_s = float(land_disarm_s)
         self.rate_hz = float(rate_hz)
         self.heartbeat_period = 1.0 / float(heartbeat_hz)
-        self.model = MulticopterModel(params)
+        self.model = MulticopterModel(params)  # generic by default; ARDUCOPTER_SITL_PARAMS: the firmware's response
         self.stats = VehicleStats()
         self._clock = clock or MonotonicClock()
         self._lock = threading.RLock()
@@ -180,7 +188,7 @@ class MavlinkVehicle:
 
     @property
     def mode(self) -> str:
-        return decode_mode(self.autopilot, self.custom_mode)
+        return mode_name(self.autopilot, self.custom_mode)
 
     @property
     def t(self) -> float:
@@ -203,10 +211,7 @@ class MavlinkVehicle:
     def _canon(self, name: str) -> str:
         """Canonical mode name for this flavour (PX4 aliases such as HOLD or POSITION resolved)."""
         if self.autopilot == "px4":
-            try:
-                return encode_mode("px4", name)[0]
-            except InvalidInputError:
-                return str(name).upper()
+            return px4_canon(name)
         return str(name).upper()
 
     @property
@@ -398,23 +403,11 @@ class MavlinkVehicle:
         self._velocity_ned = (vn, ve, msg.vz, yaw_rate)
         self._last_setpoint_t = self._t
 
-    def _px4_setpoint_ok(self, msg: Any) -> bool:
-        """PX4: count a setpoint into the offboard stream (any mode) unless its frame is one PX4 rejects."""
-        if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
-            self.stats.rejected_frame += 1
-            self.stats.ignored_setpoints += 1
-            return False
-        last = self._last_any_setpoint_t
-        if last is None or self._t - last > 0.5:  # slower than 2 Hz: the stream starts over
-            self._stream_start_t = self._t
-        self._last_any_setpoint_t = self._t
-        return True
-
     # ------------------------------------------------------------------ behaviour
     def _request_mode(self, number: int) -> bool:
         names = [n for n, v in self._modes.items() if v == number]
         if not names:
-            self._text(f"Mode change to {decode_mode(self.autopilot, number)} failed: unsupported")
+            self._text(f"Mode change to {mode_name(self.autopilot, number)} failed: unsupported")
             return False
         return self._enter_mode(names[0], reason="GCS")
 
@@ -422,7 +415,7 @@ class MavlinkVehicle:
         if name not in self._modes:
             self._text(f"Mode change to {name} failed: unsupported")
             return False
-        if name in self._needs_position and not self.ready:
+        if name in self._needs_position and not self.ready and not self._booting():
             self._text(f"Mode change to {name} failed: requires position")
             return False
         if self.custom_mode != self._modes[name]:
@@ -474,38 +467,6 @@ class MavlinkVehicle:
         self.model.arm()
         self._armed_idle_since = self._t
         self._text("Arming motors", mavlink.MAV_SEVERITY_INFO)
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _px4_arm(self) -> int:
-        """PX4's arming checks: position estimate, an armable mode, and in OFFBOARD a live setpoint stream."""
-        if not self.ready:
-            self._text("Arming denied: resolve system health failures")
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-        if self.mode not in ("POSCTL", "AUTO.LOITER", "OFFBOARD", "AUTO.TAKEOFF"):
-            self._text(f"Arming denied: not possible in {self.mode}")
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-        if self.mode == "OFFBOARD" and not self.offboard_stream_ok:
-            self._text("Arming denied: resolve system health failures")
-            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-        self.model.arm()
-        self._armed_idle_since = self._t
-        self._was_airborne = False
-        self._text("Armed by external command", mavlink.MAV_SEVERITY_INFO)
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _px4_takeoff(self, alt_amsl: float) -> int:
-        """PX4: NAV_TAKEOFF param7 is AMSL (NaN: the default take-off altitude); switches to AUTO.TAKEOFF."""
-        st = self.model.state
-        if not st.armed:
-            self._text("Takeoff denied: disarmed")
-            return mavlink.MAV_RESULT_DENIED
-        rel = self.px4_takeoff_alt_m if not math.isfinite(alt_amsl) else alt_amsl - self.home_alt_m
-        if rel <= st.altitude + 0.1:
-            self._text("Takeoff altitude below current altitude")
-            return mavlink.MAV_RESULT_DENIED
-        if not self._enter_mode("AUTO.TAKEOFF", reason="command"):
-            return mavlink.MAV_RESULT_FAILED
-        self.model.takeoff(rel)
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _takeoff(self, alt: float) -> int:
@@ -568,7 +529,7 @@ class MavlinkVehicle:
         # Disarm after landing, and after sitting armed on the ground (ArduCopter's DISARM_DELAY).
         if st.armed and st.landed and st.control == "idle":
             if mode in ("LAND", "RTL") and (st.touchdown_speed > 0 or self._rtl_landing or mode == "LAND"):
-                if self._armed_idle_since is None or self._t - self._armed_idle_since > 0.5:
+                if self._armed_idle_since is not None and self._t - self._armed_idle_since > self.land_disarm_s:
                     self.model.disarm()
                     self._text("Disarming motors", mavlink.MAV_SEVERITY_INFO)
             elif self.disarm_delay > 0 and self._armed_idle_since is not None \
@@ -580,117 +541,6 @@ class MavlinkVehicle:
         elif st.armed and self._armed_idle_since is None:
             self._armed_idle_since = self._t
 
-    def _behave_px4(self) -> None:
-        """PX4: offboard loss failsafe, Position mode without sticks, take-off/RTL progress, land disarm."""
-        st = self.model.state
-        mode = self.mode
-        if mode == "OFFBOARD" and st.armed:
-            since = self._last_any_setpoint_t if self._last_any_setpoint_t is not None else -math.inf
-            since = max(since, self._offboard_since if self._offboard_since is not None else -math.inf)
-            if self._t - since > self.offboard_loss_timeout:
-                self._text("Failsafe activated: no offboard signal", mavlink.MAV_SEVERITY_CRITICAL)
-                self._enter_mode("POSCTL", reason="offboard loss")
-                mode = self.mode
-            elif self._velocity_ned is not None:
-                vn, ve, vd, yr = self._velocity_ned
-                if self._yaw_target is not None:
-                    yr = 2.0 * ((self._yaw_target - st.yaw + math.pi) % (2 * math.pi) - math.pi)
-                self.model.set_velocity_ned(vn, ve, vd, yr)
-        if mode == "POSCTL" and st.armed and not st.on_ground and self._posctl_ne is not None:
-            # Position mode with centred (absent) sticks: PX4 holds horizontally and sinks; no RC -> descent.
-            kp = self.model.params.position_gain
-            n0, e0 = self._posctl_ne
-            self.model.set_velocity_ned(kp * (n0 - st.position[0]), kp * (e0 - st.position[1]),
-                                        self.position_descent_mps, 0.0)
-        if mode == "AUTO.TAKEOFF" and st.armed and not st.on_ground and st.control == "hold":
-            self._enter_mode("AUTO.LOITER", reason="takeoff complete")  # PX4 loiters after its take-off
-        if mode == "AUTO.RTL" and not self._rtl_landing and st.armed:
-            if math.hypot(st.position[0] - self.model.home[0], st.position[1] - self.model.home[1]) < 0.5:
-                self._rtl_landing = True
-                self.model.land()
-        if st.armed and not st.on_ground:
-            self._was_airborne = True
-        # Land detector: disarm shortly after touchdown (COM_DISARM_LAND), or after sitting armed (COM_DISARM_PRFLT).
-        if st.armed and st.landed:
-            if self._armed_idle_since is None:
-                self._armed_idle_since = self._t
-            idle = self._t - self._armed_idle_since
-            if self._was_airborne and idle > 0.5:
-                self.model.disarm()
-                self._text("Landing detected, disarmed", mavlink.MAV_SEVERITY_INFO)
-            elif not self._was_airborne and self.disarm_delay > 0 and idle > self.disarm_delay:
-                self.model.disarm()
-                self._text("Disarmed: not taken off", mavlink.MAV_SEVERITY_INFO)
-        elif st.armed:
-            self._armed_idle_since = None
-
-    # ------------------------------------------------------------------ telemetry
-    def _telemetry(self) -> None:
-        if self._t >= self._next_hb:
-            self._next_hb = self._t + self.heartbeat_period
-            st = self.model.state
-            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if st.armed else 0)
-            status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY
-            autopilot = mavlink.MAV_AUTOPILOT_PX4 if self.autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-            self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR, autopilot, base, self.custom_mode, status)
-        for name, rate in self._rates.items():
-            if rate <= 0:
-                continue
-            due = self._next_due.get(name, self._t)
-            if self._t + 1e-9 >= due:
-                self._next_due[name] = max(due + 1.0 / rate, self._t)
-                if name == "LOCAL_POSITION_NED" and not self.ready:
-                    continue  # no EKF origin yet
-                getattr(self, "_send_" + name.lower())()
-
-    def _ms(self) -> int:
-        return int(self._t * 1000) & 0xFFFFFFFF
-
-    def _send_attitude(self) -> None:
-        st = self.model.state
-        self._send("attitude_send", self._ms(), st.roll, st.pitch, st.yaw, 0.0, 0.0, st.yaw_rate)
-
-    def _send_local_position_ned(self) -> None:
-        st = self.model.state
-        p, v = st.position, st.velocity
-        h = self.model.home
-        self._send("local_position_ned_send", self._ms(), p[0] - h[0], p[1] - h[1], p[2] - h[2], v[0], v[1], v[2])
-
-    def _send_global_position_int(self) -> None:
-        st = self.model.state
-        p, v = st.position, st.velocity
-        lat = self.home_lat + math.degrees(p[0] / _EARTH_R)
-        lon = self.home_lon + math.degrees(p[1] / (_EARTH_R * math.cos(math.radians(self.home_lat))))
-        hdg = int(math.degrees(st.yaw) % 360 * 100)
-        self._send("global_position_int_send", self._ms(), int(lat * 1e7), int(lon * 1e7),
-                   int((self.home_alt_m + st.altitude) * 1000), int(st.altitude * 1000),
-                   int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), hdg)
-
-    def _battery(self) -> tuple[int, int]:
-        pct = self.model.state.battery_pct
-        return int(round(pct)), int((3.5 + 0.7 * pct / 100.0) * 4 * 1000)  # 4S pack voltage, mV
-
-    def _send_sys_status(self) -> None:
-        pct, mv = self._battery()
-        self._send("sys_status_send", 0, 0, 0, 0, mv, 1000 if self.model.state.armed else 50, pct, 0, 0, 0, 0, 0, 0)
-
-    def _send_battery_status(self) -> None:
-        pct, mv = self._battery()
-        cells = [mv // 4] * 4 + [65535] * 6
-        self._send("battery_status_send", 0, 0, 0, 32767, cells, -1, -1, -1, pct)
-
-    def _send_extended_sys_state(self) -> None:
-        st = self.model.state
-        if st.landed:
-            landed = mavlink.MAV_LANDED_STATE_ON_GROUND
-        elif st.control == "takeoff":
-            landed = mavlink.MAV_LANDED_STATE_TAKEOFF
-        elif st.control == "land":
-            landed = mavlink.MAV_LANDED_STATE_LANDING
-        else:
-            landed = mavlink.MAV_LANDED_STATE_IN_AIR
-        self._send("extended_sys_state_send", 0, landed)
-
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float) -> None:
         """One lockstep tick: read packets, apply behaviour, step dynamics by dt, send due telemetry."""
@@ -700,6 +550,7 @@ class MavlinkVehicle:
             if self._closed:
                 return
             self._read()
+            self._boot_step()
             self._behave()
             self.model.step(dt)
             self._t += dt

@@ -12,6 +12,7 @@ from drivers.link import FlightLink
 from drivers.mavlink import MavlinkLink, decode_mode, encode_mode, mavlink, mavutil
 from neo_flight.errors import CommandRejected, InvalidInputError, LinkTimeout
 from neo_flight.types import SimClock, VelocityCommand
+from sim_sitl.dynamics import VehicleParams
 from sim_sitl.mavlink_vehicle import MavlinkVehicle
 from lockstep_rig import DT, LockstepFlying
 
@@ -76,7 +77,8 @@ class Rig(LockstepFlying):
     def __init__(self, vehicle_kw: dict | None = None, link_kw: dict | None = None,
                  relay_seed: int | None = None, tmp_path=None) -> None:
         self.clock = SimClock()
-        kw = dict(time_to_ready=0.3, heartbeat_hz=5.0)
+        # The quick generic airframe (the link's logic under test, not the firmware-tuned response).
+        kw = dict(time_to_ready=0.3, heartbeat_hz=5.0, params=VehicleParams(), land_disarm_s=0.5)
         kw.update(vehicle_kw or {})
         self.vehicle = MavlinkVehicle("udpin:127.0.0.1:0", **kw)
         self.extra: list = []  # other things to step (test GCS, rogue systems)

@@ -6,6 +6,7 @@ import math
 import pytest
 
 from drivers.mavlink import POSITION_TYPE_MASK, mavlink, mavutil
+from sim_sitl.dynamics import VehicleParams
 from sim_sitl.mavlink_vehicle import MavlinkVehicle
 
 DT = 0.02
@@ -53,7 +54,9 @@ class Client:
 
 @pytest.fixture
 def pair():
-    v = MavlinkVehicle("udpin:127.0.0.1:0", time_to_ready=0.5, gcs_timeout=1.0)
+    # The quick generic airframe: these tests check the protocol, not the firmware-tuned response.
+    v = MavlinkVehicle("udpin:127.0.0.1:0", time_to_ready=0.5, gcs_timeout=1.0, params=VehicleParams(),
+                       land_disarm_s=0.5)
     c = Client(v)
     yield v, c
     c.conn.close()

@@ -17,13 +17,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     m.add_argument("--home-lon", type=float, default=8.545594, help="home longitude, deg")
     m.add_argument("--home-alt", type=float, default=488.0, help="home altitude AMSL, m")
     m.add_argument("--system-id", type=int, default=1)
-    m.add_argument("--time-to-ready", type=float, default=2.0, help="seconds of PreArm refusals after boot")
+    m.add_argument("--time-to-ready", type=float, default=None,
+                   help="seconds of PreArm refusals (and, with --firmware-boot, of no position) after boot "
+                        "(default 2, or 42 with --firmware-boot as on real ArduCopter SITL)")
+    m.add_argument("--firmware-boot", action="store_true",
+                   help="boot as real ArduCopter does: no position before the EKF origin, the mode reset to "
+                        "STABILIZE at the end of boot, PreArm refusals with STATUSTEXT")
     m.add_argument("--guided-timeout", type=float, default=3.0, help="velocity target timeout, s (GUID_TIMEOUT)")
     m.add_argument("--gcs-timeout", type=float, default=5.0, help="GCS heartbeat failsafe timeout, s")
     m.add_argument("--gcs-sysid", type=int, default=255, help="ground-station system id watched (SYSID_MYGCS)")
     m.add_argument("--no-gcs-failsafe", action="store_true", help="disable the GCS failsafe (FS_GCS_ENABLE=0)")
     m.add_argument("--signing-key", help="MAVLink 2 signing key: 64 hex digits or a passphrase")
+    m.add_argument("--airframe", choices=("arducopter", "generic"), default="arducopter",
+                   help="response: arducopter = tuned to the real ArduCopter firmware's measured figures "
+                        "(default); generic = the quicker airframe the lockstep simulator uses")
     m.set_defaults(func=run_mavlink)
+    c = sub.add_parser("compare", help="measure a MAVLink copter's response figures (take-off, velocity step, "
+                                       "stop, guided timeout, LAND to disarm) on its own clock")
+    c.add_argument("url", help="mavutil URL of a freshly started copter, e.g. tcp:127.0.0.1:5760")
+    c.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto")
+    c.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
+    c.set_defaults(func=run_compare)
     t = sub.add_parser("tello", help="a Tello SDK 2.0 emulator")
     t.add_argument("--host", default="127.0.0.2", help="address to listen on (default 127.0.0.2)")
     t.add_argument("--command-port", type=int, default=8889)
@@ -36,10 +50,11 @@ def run_mavlink(args: argparse.Namespace) -> int:
     from sim_sitl.mavlink_vehicle import MavlinkVehicle
 
     vehicle = MavlinkVehicle(
-        args.mavlink, time_to_ready=args.time_to_ready, guided_timeout=args.guided_timeout,
+        args.mavlink, time_to_ready=_time_to_ready(args), firmware_boot=args.firmware_boot,
+        guided_timeout=args.guided_timeout,
         gcs_timeout=args.gcs_timeout, fs_gcs_enable=not args.no_gcs_failsafe, gcs_sysid=args.gcs_sysid,
         system_id=args.system_id, signing_key=args.signing_key, home_lat=args.home_lat,
-        home_lon=args.home_lon, home_alt_m=args.home_alt,
+        home_lon=args.home_lon, home_alt_m=args.home_alt, **_airframe(args.airframe),
     )
     print(f"simulated MAVLink vehicle (system {args.system_id}) on {args.mavlink}"
           f" (port {vehicle.port}); Ctrl-C to stop", file=sys.stderr)
@@ -49,6 +64,32 @@ def run_mavlink(args: argparse.Namespace) -> int:
         pass
     finally:
         vehicle.close()
+    return 0
+
+
+def _time_to_ready(args: argparse.Namespace) -> float:
+    if args.time_to_ready is not None:
+        return args.time_to_ready
+    from sim_sitl.vehicle_boot import FIRMWARE_TIME_TO_READY_S
+
+    return FIRMWARE_TIME_TO_READY_S if args.firmware_boot else 2.0
+
+
+def _airframe(name: str) -> dict:
+    if name == "generic":
+        return {}
+    from sim_sitl.vehicle_tuning import ARDUCOPTER_LAND_DISARM_S, ARDUCOPTER_SITL_PARAMS
+
+    return {"params": ARDUCOPTER_SITL_PARAMS, "land_disarm_s": ARDUCOPTER_LAND_DISARM_S}
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    from neo_flight.commands.sitl_compare import format_table, measure, to_json
+
+    print(f"measuring {args.url} (fresh boot expected; takes about a minute of the autopilot's time)",
+          file=sys.stderr)
+    figures = measure(args.url, autopilot=args.autopilot)
+    print(to_json(figures) if args.json else format_table({args.url: figures}))
     return 0
 
 

@@ -1,0 +1,159 @@
+"""`neo-flight sitl compare URL`: measure a MAVLink copter's response figures (real firmware or simulated).
+
+Every duration is measured on the autopilot's own clock (time_boot_ms of its messages), so the figures
+mean the same at any SITL speedup and on a loaded machine. The rows are those the simulated vehicle is
+tuned against (README, "Simulated vehicle against the real firmware"):
+first position after boot, armable in GUIDED, take-off to 1.8 m, 1 m/s body step to 63 %, stop from 1 m/s
+after a zero setpoint (time to < 0.1 m/s and distance travelled), last setpoint to < 0.05 m/s (the
+autopilot's own velocity timeout), LAND to disarmed.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Callable
+
+from neo_flight.types import VelocityCommand
+
+__all__ = ["Figures", "measure", "format_table", "ROWS"]
+
+#: (key, row label) in the order of the README table.
+ROWS = (
+    ("first_position_s", "first position after boot, s"),
+    ("armable_s", "armable in GUIDED, s"),
+    ("takeoff_s", "take-off to 1.8 m, s"),
+    ("step63_s", "1 m/s body-velocity step, time to 63 %, s"),
+    ("stop_s", "stop from 1 m/s after a zero setpoint, to < 0.1 m/s, s"),
+    ("stop_distance_m", "distance travelled in that stop, m"),
+    ("guided_timeout_s", "last setpoint to < 0.05 m/s (guided timeout), s"),
+    ("land_to_disarm_s", "LAND to disarmed, s"),
+)
+
+
+@dataclass
+class Figures:
+    first_position_s: float = math.nan
+    armable_s: float = math.nan
+    takeoff_s: float = math.nan
+    step63_s: float = math.nan
+    stop_s: float = math.nan
+    stop_distance_m: float = math.nan
+    guided_timeout_s: float = math.nan
+    land_to_disarm_s: float = math.nan
+    speedup: float = math.nan
+
+
+class _Probe:
+    """Reads the link's telemetry against the autopilot's clock."""
+
+    def __init__(self, link: Any, wall_limit_s: float) -> None:
+        self.link = link
+        self.wall_limit_s = wall_limit_s
+
+    def t(self) -> float:
+        t = self.link.autopilot_time_s
+        return math.nan if t is None else t
+
+    def speed(self) -> float:
+        v = self.link.telemetry().velocity
+        return math.hypot(v[0], v[1]) if math.isfinite(v[0]) else math.nan
+
+    def until(self, pred: Callable[[], bool], every: Callable[[], None] | None = None) -> float:
+        """Autopilot time at which `pred` first holds (calling `every` meanwhile, at ~50 Hz)."""
+        deadline = time.monotonic() + self.wall_limit_s
+        while time.monotonic() < deadline:
+            if pred():
+                return self.t()
+            if every is not None:
+                every()
+            time.sleep(0.01)
+        raise TimeoutError("the vehicle did not get there in time")
+
+    def hold_for(self, seconds: float, every: Callable[[], None] | None = None) -> None:
+        t0 = self.t()
+        self.until(lambda: self.t() - t0 >= seconds, every)
+
+
+def _stream(link: Any, cmd: VelocityCommand, period_s: float) -> Callable[[], None]:
+    """A sender of `cmd` as one plain setpoint every `period_s` of the autopilot's clock."""
+    last = [-math.inf]
+
+    def send() -> None:
+        t = link.autopilot_time_s or 0.0
+        if t - last[0] >= period_s:
+            last[0] = t
+            link.send_setpoint_once(cmd)
+    return send
+
+
+def _flight(p: _Probe, f: Figures, alt: float) -> None:
+    link = p.link
+    one = VelocityCommand(1.0, 0.0, 0.0, 0.0)
+    t0 = p.t()
+    link.takeoff(alt)
+    f.takeoff_s = p.until(lambda: link.telemetry().altitude >= alt - 0.1) - t0
+    p.hold_for(3.0)
+    go = _stream(link, one, 0.1)
+    go()
+    t0 = p.t()
+    f.step63_s = p.until(lambda: p.speed() >= 0.63, go) - t0
+    p.hold_for(3.0, go)
+    pos0 = link.telemetry().position
+    link.send_setpoint_once(VelocityCommand.zero())
+    t0 = p.t()
+    stop = _stream(link, VelocityCommand.zero(), 0.1)
+    f.stop_s = p.until(lambda: p.speed() < 0.1, stop) - t0
+    p.until(lambda: p.speed() < 0.02, stop)
+    f.stop_distance_m = math.dist(link.telemetry().position[:2], pos0[:2])
+    p.hold_for(2.0, stop)
+    go = _stream(link, one, 0.1)
+    p.until(lambda: p.speed() >= 0.95, go)
+    p.hold_for(2.0, go)
+    t_last = p.t()
+    link.send_setpoint_once(one)  # the last one: now only the autopilot's own timeout stops it
+    f.guided_timeout_s = p.until(lambda: p.speed() < 0.05) - t_last
+    t0 = p.t()
+    link.land()
+    f.land_to_disarm_s = p.until(lambda: not link.telemetry().armed) - t0
+
+
+def measure(url: str, *, autopilot: str = "auto", alt: float = 1.8, wall_limit_s: float = 180.0,
+            link_factory: Callable[..., Any] | None = None) -> Figures:
+    """Connect to a freshly started copter on `url`, fly the figures' manoeuvres and return them."""
+    if link_factory is None:
+        from drivers.mavlink import MavlinkLink as link_factory  # noqa: N813 - the composition root
+
+    f = Figures()
+    link = link_factory(url, autopilot=autopilot, arm_retry_interval=0.2, startup_grace=60.0, telemetry_hz=50.0)
+    try:
+        link.connect(timeout=30.0)
+        p = _Probe(link, wall_limit_s)
+        w0, a0 = time.monotonic(), p.until(lambda: link.autopilot_time_s is not None)
+        f.first_position_s = p.until(lambda: math.isfinite(link.telemetry().position[0]))
+        link.arm(timeout=wall_limit_s)
+        f.armable_s = p.t()
+        _flight(p, f, alt)
+        f.speedup = (p.t() - a0) / max(time.monotonic() - w0, 1e-6)
+    finally:
+        link.close()
+    return f
+
+
+def format_table(columns: dict[str, Figures]) -> str:
+    """A Markdown table: one row per figure, one column per vehicle."""
+    names = list(columns)
+    out = ["| figure | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key, label in ROWS + (("speedup", "measured autopilot speedup (autopilot s / wall s)"),):
+        cells = []
+        for n in names:
+            v = getattr(columns[n], key)
+            cells.append("--" if not math.isfinite(v) else f"{v:.2f}")
+        out.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def to_json(figures: Figures) -> str:
+    return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else round(v, 3))
+                       for k, v in asdict(figures).items()}, indent=2)

@@ -1,0 +1,82 @@
+"""The simulated vehicle's telemetry: what it streams and at which rates (MAVLink common messages)."""
+from __future__ import annotations
+
+import math
+
+from sim_sitl.vehicle_modes import mavlink
+
+#: WGS-84 equatorial radius, m (flat-earth conversion of NED offsets to latitude/longitude).
+_EARTH_R = 6378137.0
+
+
+class VehicleTelemetry:
+    """Telemetry senders of `MavlinkVehicle` (its state lives on the vehicle)."""
+
+    # ------------------------------------------------------------------ telemetry
+    def _telemetry(self) -> None:
+        if self._t >= self._next_hb:
+            self._next_hb = self._t + self.heartbeat_period
+            st = self.model.state
+            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if st.armed else 0)
+            status = mavlink.MAV_STATE_ACTIVE if st.armed else mavlink.MAV_STATE_STANDBY
+            autopilot = mavlink.MAV_AUTOPILOT_PX4 if self.autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR, autopilot, base, self.custom_mode, status)
+        for name, rate in self._rates.items():
+            if rate <= 0:
+                continue
+            due = self._next_due.get(name, self._t)
+            if self._t + 1e-9 >= due:
+                self._next_due[name] = max(due + 1.0 / rate, self._t)
+                if name == "LOCAL_POSITION_NED" and not self.ready:
+                    continue  # no EKF origin yet
+                if name == "GLOBAL_POSITION_INT" and not self._position_known():
+                    continue  # the firmware-like boot: no position at all before the origin
+                getattr(self, "_send_" + name.lower())()
+
+    def _ms(self) -> int:
+        return int(self._t * 1000) & 0xFFFFFFFF
+
+    def _send_attitude(self) -> None:
+        st = self.model.state
+        self._send("attitude_send", self._ms(), st.roll, st.pitch, st.yaw, 0.0, 0.0, st.yaw_rate)
+
+    def _send_local_position_ned(self) -> None:
+        st = self.model.state
+        p, v = st.position, st.velocity
+        h = self.model.home
+        self._send("local_position_ned_send", self._ms(), p[0] - h[0], p[1] - h[1], p[2] - h[2], v[0], v[1], v[2])
+
+    def _send_global_position_int(self) -> None:
+        st = self.model.state
+        p, v = st.position, st.velocity
+        lat = self.home_lat + math.degrees(p[0] / _EARTH_R)
+        lon = self.home_lon + math.degrees(p[1] / (_EARTH_R * math.cos(math.radians(self.home_lat))))
+        hdg = int(math.degrees(st.yaw) % 360 * 100)
+        self._send("global_position_int_send", self._ms(), int(lat * 1e7), int(lon * 1e7),
+                   int((self.home_alt_m + st.altitude) * 1000), int(st.altitude * 1000),
+                   int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), hdg)
+
+    def _battery(self) -> tuple[int, int]:
+        pct = self.model.state.battery_pct
+        return int(round(pct)), int((3.5 + 0.7 * pct / 100.0) * 4 * 1000)  # 4S pack voltage, mV
+
+    def _send_sys_status(self) -> None:
+        pct, mv = self._battery()
+        self._send("sys_status_send", 0, 0, 0, 0, mv, 1000 if self.model.state.armed else 50, pct, 0, 0, 0, 0, 0, 0)
+
+    def _send_battery_status(self) -> None:
+        pct, mv = self._battery()
+        cells = [mv // 4] * 4 + [65535] * 6
+        self._send("battery_status_send", 0, 0, 0, 32767, cells, -1, -1, -1, pct)
+
+    def _send_extended_sys_state(self) -> None:
+        st = self.model.state
+        if st.landed:
+            landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+        elif st.control == "takeoff":
+            landed = mavlink.MAV_LANDED_STATE_TAKEOFF
+        elif st.control == "land":
+            landed = mavlink.MAV_LANDED_STATE_LANDING
+        else:
+            landed = mavlink.MAV_LANDED_STATE_IN_AIR
+        self._send("extended_sys_state_send", 0, landed)
