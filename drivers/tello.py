@@ -45,6 +45,16 @@ from typing import TYPE_CHECKING, Mapping
 if TYPE_CHECKING:
     from neo_flight.config import LinkConfig
 
+from drivers.tello_rc import RcScale, rc_to_velocity, velocity_to_rc
+from drivers.tello_state import (
+    STATE_FLOAT_KEYS,
+    STATE_INT_KEYS,
+    STATE_SPEED_UNIT_M_S,
+    TOF_NO_READING_CM,
+    format_state,
+    parse_state,
+    state_problems,
+)
 from neo_flight.errors import CommandRejected, InvalidInputError, LinkError, LinkTimeout, NotConnected
 from neo_flight.types import Clock, MonotonicClock, Telemetry, VelocityCommand
 
@@ -70,60 +80,14 @@ log = logging.getLogger(__name__)
 TELLO_COMMAND_PORT = 8889
 TELLO_STATE_PORT = 8890
 TELLO_VIDEO_PORT = 11111
-#: vgx/vgy/vgz are in decimetres per second.
-STATE_SPEED_UNIT_M_S = 0.1
-#: State fields holding integers (EDU mission-pad fields first), and those holding decimals.
-STATE_INT_KEYS = ("mid", "x", "y", "z", "pitch", "roll", "yaw", "vgx", "vgy", "vgz",
-                  "templ", "temph", "tof", "h", "bat", "time")
-STATE_FLOAT_KEYS = ("baro", "agx", "agy", "agz")
-_KNOWN_KEYS = frozenset(STATE_INT_KEYS + STATE_FLOAT_KEYS + ("mpry",))
+#: connect(): after an `error` answer to `command`, wait this long before asking again, doubling up to the
+#: second value (a Tello still booting answers `error`; asking in a hot loop only burns CPU and Wi-Fi).
+CONNECT_BACKOFF_S = (0.1, 1.0)
 #: Commands whose repetition does no harm (first word, or the whole read command).
 _IDEMPOTENT = frozenset({
     "command", "land", "stop", "streamon", "streamoff", "speed", "wifi", "port", "setfps",
     "setbitrate", "setresolution", "mon", "moff", "mdirection", "downvision", "keepalive",
 })
-
-
-@dataclass(frozen=True)
-class RcScale:
-    """What a full stick (rc +-100) means, in SI units."""
-
-    horizontal_m_s: float = 1.0
-    vertical_m_s: float = 1.0
-    yaw_rate_rad_s: float = math.radians(100.0)
-
-    def __post_init__(self) -> None:
-        for name in ("horizontal_m_s", "vertical_m_s", "yaw_rate_rad_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InvalidInputError(f"RcScale.{name} must be a positive number, got {v!r}")
-
-
-def _stick(value: float, full_scale: float) -> int:
-    return int(max(-100, min(100, round(100.0 * value / full_scale))))
-
-
-def velocity_to_rc(cmd: VelocityCommand, scale: RcScale | None = None) -> tuple[int, int, int, int]:
-    """Body FRD velocity and yaw rate -> the `rc a b c d` sticks, clamped to -100..100."""
-    s = scale or RcScale()
-    return (
-        _stick(cmd.vy, s.horizontal_m_s),
-        _stick(cmd.vx, s.horizontal_m_s),
-        _stick(-cmd.vz, s.vertical_m_s),
-        _stick(cmd.yaw_rate, s.yaw_rate_rad_s),
-    )
-
-
-def rc_to_velocity(a: int, b: int, c: int, d: int, scale: RcScale | None = None) -> tuple[float, float, float, float]:
-    """The `rc` sticks -> body FRD (vx, vy, vz) m/s and yaw rate rad/s (the inverse of `velocity_to_rc`)."""
-    s = scale or RcScale()
-    clamp = lambda v: max(-100, min(100, int(v)))  # noqa: E731
-    return (
-        clamp(b) / 100.0 * s.horizontal_m_s,
-        clamp(a) / 100.0 * s.horizontal_m_s,
-        -clamp(c) / 100.0 * s.vertical_m_s,
-        clamp(d) / 100.0 * s.yaw_rate_rad_s,
-    )
 
 
 def is_idempotent(command: str) -> bool:
@@ -140,70 +104,6 @@ def _is_refusal(command: str, reply: str) -> bool:
     if low.startswith(("error", "unknown", "false")):
         return True
     return not command.strip().split()[0].endswith("?") and low != "ok"
-
-
-def parse_state(text: str | bytes) -> tuple[dict[str, object], int]:
-    """Parse one state packet leniently -> (fields, number of unreadable pairs).
-
-    Accepts `key:value;` pairs with or without spaces, a missing colon before a value (`vgy0`),
-    `mpry:a,b,c` triples and a trailing CRLF. Unknown keys are kept as strings.
-    """
-    if isinstance(text, (bytes, bytearray)):
-        try:
-            text = bytes(text).decode("ascii")
-        except UnicodeDecodeError:
-            return {}, 1
-    fields: dict[str, object] = {}
-    bad = 0
-    for raw in text.replace("\r", ";").replace("\n", ";").split(";"):
-        pair = raw.strip()
-        if not pair:
-            continue
-        if ":" in pair:
-            key, _, value = pair.partition(":")
-        else:
-            # Documents print "vgy%d" without a colon: split the known key off the number.
-            key = pair.rstrip("-+.0123456789")
-            value = pair[len(key):]
-        key, value = key.strip(), value.strip()
-        if not key or not value:
-            bad += 1
-            continue
-        try:
-            if key in STATE_INT_KEYS:
-                f = float(value)
-                if not math.isfinite(f):
-                    raise ValueError(value)
-                fields[key] = int(round(f))
-            elif key in STATE_FLOAT_KEYS:
-                f = float(value)
-                if not math.isfinite(f):
-                    raise ValueError(value)
-                fields[key] = f
-            elif key == "mpry":
-                parts = [int(round(float(p))) for p in value.split(",")]
-                if len(parts) != 3:
-                    raise ValueError(value)
-                fields[key] = tuple(parts)
-            elif key.isidentifier() and value.isprintable():
-                fields[key] = value
-            else:
-                raise ValueError(value)
-        except ValueError:
-            bad += 1
-    return fields, bad
-
-
-def format_state(fields: Mapping[str, object]) -> str:
-    """A state packet as a Tello sends it: `key:value;` pairs, then CRLF."""
-    out = []
-    for key, value in fields.items():
-        if isinstance(value, tuple):
-            value = ",".join(str(int(v)) for v in value)
-        elif isinstance(value, float):
-            value = f"{value:.2f}"
-        out.append(f"{key}:{value};")
-    return "".join(out) + "\r\n"
 
 
 @dataclass(frozen=True)
@@ -267,6 +167,7 @@ class TelloLink:
         self.motor_stop_s = float(motor_stop_s)
         self.rc_scale = rc_scale or RcScale()
         self._clock = clock or MonotonicClock()
+        self._host_addr = _resolve(host)  # state and replies are accepted only from this address
         try:
             self._cmd_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self._cmd_sock.bind((bind_host, int(local_command_port)))
@@ -313,6 +214,7 @@ class TelloLink:
             "state_packets": 0, "malformed_state": 0, "malformed_fields": 0, "malformed_replies": 0,
             "stray_replies": 0, "foreign_packets": 0, "rc_sent": 0, "zero_rc_sent": 0,
             "keepalives": 0, "retries": 0, "timeouts": 0, "commands": 0,
+            "foreign_state": 0, "out_of_range_state": 0, "connect_retries": 0,
         }
         self._threads = [
             threading.Thread(target=self._receive_loop, name="tello-rx", daemon=True),
@@ -344,7 +246,7 @@ class TelloLink:
                     self._on_state(data, addr)
 
     def _on_reply(self, data: bytes, addr: tuple[str, int]) -> None:
-        if addr[1] != self.command_port:
+        if addr[1] != self.command_port or addr[0] != self._host_addr:
             self.stats["foreign_packets"] += 1
             return
         try:
@@ -365,6 +267,12 @@ class TelloLink:
             self._reply_cond.notify_all()
 
     def _on_state(self, data: bytes, addr: tuple[str, int]) -> None:
+        if addr[0] != self._host_addr:
+            self.stats["foreign_state"] += 1  # only the drone's host may tell us its state
+            if self.stats["foreign_state"] == 1:
+                log.warning("tello: state packet from %s:%d dropped (the drone is %s); further ones are counted",
+                            addr[0], addr[1], self._host_addr)
+            return
         fields, bad = parse_state(data)
         self.stats["malformed_fields"] += bad
         if bad or not fields:
@@ -372,6 +280,12 @@ class TelloLink:
         needed = ("h", "bat")
         if not all(k in fields for k in needed):
             return  # too broken to use: counted above, the next packet comes in 0.1 s
+        problems = state_problems(fields)
+        if problems:
+            self.stats["out_of_range_state"] += 1
+            if self.stats["out_of_range_state"] == 1:
+                log.warning("tello: state packet dropped, %s; further ones are counted", ", ".join(problems))
+            return
         now = self._clock.now()
         with self._lock:
             prev = self._state
@@ -398,7 +312,7 @@ class TelloLink:
                 yaw=math.radians(f("yaw")),
                 velocity=v,
                 height=f("h") / 100.0,
-                tof=f("tof") / 100.0,
+                tof=f("tof") / 100.0 if f("tof") <= TOF_NO_READING_CM else math.nan,
                 battery=f("bat", math.nan),
                 motor_time_s=motor_time,
                 baro_m=f("baro", math.nan),
@@ -487,12 +401,17 @@ class TelloLink:
         deadline = self._clock.now() + float(timeout)
         last_exc: LinkError | None = None
         answered = False
+        backoff = CONNECT_BACKOFF_S[0]
         while not answered and self._clock.now() < deadline:
             try:
                 self.send_command("command", timeout=min(self.response_timeout, max(0.05, deadline - self._clock.now())))
                 answered = True
             except LinkError as exc:
                 last_exc = exc
+                self.stats["connect_retries"] += 1
+                if isinstance(exc, CommandRejected):  # an answer, but `error`: wait before asking again
+                    self._clock.sleep(max(0.0, min(backoff, deadline - self._clock.now())))
+                    backoff = min(2 * backoff, CONNECT_BACKOFF_S[1])
         if not answered:
             raise LinkTimeout(
                 f"no Tello answered 'command' at {self.host}:{self.command_port} within {timeout:.0f} s "
@@ -826,3 +745,11 @@ class TelloLink:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _resolve(host: str) -> str:
+    """The IPv4 address datagrams from `host` come from (a name is resolved once; unresolvable: kept as given)."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return host

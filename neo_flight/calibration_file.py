@@ -25,6 +25,7 @@ and listing every problem found.
 """
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,9 +54,12 @@ __all__ = [
     "calibration_to_mapping",
     "calibration_from_mapping",
     "format_calibration",
+    "calibration_warnings",
 ]
 
 FORMAT_VERSION = 1
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -245,6 +249,9 @@ def calibration_from_mapping(data: Any, source: str = "<mapping>") -> Calibratio
                 else:
                     rd.problems.append("regression.fit_range: needs w_px, h_px and distance_m as [lo, hi]")
         mono = r.get("monotonic")
+        if a is not None and b is not None and a == 0 and b == 0 and not c:
+            rd.problems.append("regression: a, b and c are all 0, so every box gives the same distance; "
+                               "recalibrate with `neo-flight calibrate` on frames at several distances")
         if a is not None and b is not None:
             reg = RegressionCalibration(a, b, c, icpt, tuple(feats), fr, mono if isinstance(mono, bool) else None)
     f = rd.section(data, "focal")
@@ -260,6 +267,10 @@ def calibration_from_mapping(data: Any, source: str = "<mapping>") -> Calibratio
     if n is not None:
         rd.unknown(n, {"m", "s", "method", "percentile", "stride", "pair_m", "samples", "pairs"}, "neo")
         m, s = rd.num(n, "m", "neo"), rd.num(n, "s", "neo")
+        if m is not None and m <= 0:
+            rd.problems.append(f"neo.m: got {m!r}, expected > 0 (larger depth scores mean farther; 0 makes every "
+                               f"distance the constant s); recalibrate with `neo-flight calibrate`")
+            m = None
         method = n.get("method", "lt")
         if method not in NORMALIZATIONS:
             rd.problems.append(f"neo.method: got {method!r}, expected one of {', '.join(NORMALIZATIONS)}")
@@ -299,12 +310,30 @@ def read_calibration(path: str | Path) -> Calibration:
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
-        raise CalibrationError(f"cannot read calibration file {p}: {exc.strerror}") from exc
+        raise CalibrationError(f"cannot read calibration file {p}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"calibration file {p} is not a text file (byte {exc.start} is not UTF-8); "
+                               f"give the YAML that `neo-flight calibrate --out` wrote") from exc
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, RecursionError, ValueError) as exc:
         raise CalibrationError(f"calibration file {p} is not valid YAML: {exc}") from exc
-    return calibration_from_mapping(data, str(p))
+    cal = calibration_from_mapping(data, str(p))
+    for w in calibration_warnings(cal):
+        log.warning("calibration file %s: %s", p, w)
+    return cal
+
+
+def calibration_warnings(cal: Calibration) -> list[str]:
+    """What a loaded calibration will not do (shown by `calibrate`, `calibrate --show` and logged on load)."""
+    out = []
+    if cal.neo is not None and len(cal.neo.scores) < 2:
+        out.append(f"neo holds {len(cal.neo.scores)} calibration sample(s): dynamic recalibration needs at least 2, "
+                   f"so it is disabled; calibrate on more frames of the pair to enable it")
+    if cal.regression is not None and cal.regression.monotonic is False:
+        out.append("regression is not monotonic (larger boxes do not always mean nearer), so its distances can "
+                   "run the wrong way; it was kept with --allow-nonmonotonic")
+    return out
 
 
 def write_calibration(cal: Calibration, path: str | Path) -> Path:
@@ -349,4 +378,5 @@ def format_calibration(cal: Calibration) -> str:
     else:
         lines.append("neo         (none)")
     lines.extend(f"note: {t}" for t in cal.notes)
+    lines.extend(f"warning: {t}" for t in calibration_warnings(cal))
     return "\n".join(lines)

@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stride", type=int, default=1, help="pixel sampling stride for lt/median/mean (default 1)")
     p.add_argument("--features", default="w,h,area", help="regression features, comma-separated (default w,h,area)")
     p.add_argument("--min-separation", type=float, default=1.0, help="least distance between a calibration pair, m")
+    p.add_argument("--allow-nonmonotonic", action="store_true",
+                   help="write a regression even when larger boxes would not always mean nearer (refused otherwise)")
+    p.add_argument("--force", action="store_true", help="overwrite an --out file that is not a calibration file")
     p.set_defaults(func=run)
 
 
@@ -49,7 +52,10 @@ def _load_rows(path: Path, method: str, percentile: float, stride: int):
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as exc:
-        raise CalibrationError(f"cannot read calibration set {path}: {exc.strerror}") from exc
+        raise CalibrationError(f"cannot read calibration set {path}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"calibration set {path} is not a text file (byte {exc.start} is not UTF-8); "
+                               f"give a JSONL file, one JSON object per line") from exc
     boxes, dists, scores, problems = [], [], [], []
     for no, line in enumerate(lines, 1):
         if not line.strip():
@@ -120,7 +126,8 @@ def _load_rows(path: Path, method: str, percentile: float, stride: int):
 
 
 def calibrate(path: Path, *, vest_height: float = 0.63, method: str = "lt", percentile: float = 10.0,
-              stride: int = 1, features: tuple[str, ...] = ("w", "h", "area"), min_separation: float = 1.0):
+              stride: int = 1, features: tuple[str, ...] = ("w", "h", "area"), min_separation: float = 1.0,
+              allow_nonmonotonic: bool = True):
     """Fit every model on the calibration set at `path`; returns a `Calibration`."""
     from collections import defaultdict
 
@@ -134,6 +141,8 @@ def calibrate(path: Path, *, vest_height: float = 0.63, method: str = "lt", perc
     notes: list[str] = []
     reg = RegressionEstimator.fit(boxes, dists, features=features)
     if not reg.monotonic:
+        if not allow_nonmonotonic:
+            raise CalibrationError(f"{reg.monotonic_note}. Not written; pass --allow-nonmonotonic to keep it anyway")
         notes.append(reg.monotonic_note)
     fe = calibrate_focal_length([b.height for b in boxes], vest_height, dists)
     samples: dict[float, list[float]] = defaultdict(list)
@@ -152,6 +161,7 @@ def calibrate(path: Path, *, vest_height: float = 0.63, method: str = "lt", perc
 
 def run(args: argparse.Namespace) -> int:
     from neo_flight.calibration_file import format_calibration, read_calibration, write_calibration
+    from neo_flight.commands.out_file import prepare_out_file
 
     if args.show:
         print(format_calibration(read_calibration(args.show)))
@@ -159,10 +169,23 @@ def run(args: argparse.Namespace) -> int:
     if not args.data or not args.out:
         print("neo-flight calibrate: give DATA.jsonl and --out FILE (or --show FILE)", file=sys.stderr)
         return 2
+    prepare_out_file(args.out, _is_calibration, "a calibration file", force=args.force)
     feats = tuple(f.strip() for f in args.features.split(",") if f.strip())
     cal = calibrate(Path(args.data), vest_height=args.vest_height, method=args.method, percentile=args.percentile,
-                    stride=args.stride, features=feats, min_separation=args.min_separation)
+                    stride=args.stride, features=feats, min_separation=args.min_separation,
+                    allow_nonmonotonic=args.allow_nonmonotonic)
     out = write_calibration(cal, args.out)
-    print(format_calibration(cal))
+    print(format_calibration(cal))  # its warning lines say what the file will not do
     print(f"wrote {out}")
     return 0
+
+
+def _is_calibration(path: Path) -> bool:
+    from neo_flight.calibration_file import read_calibration
+    from neo_flight.errors import CalibrationError
+
+    try:
+        read_calibration(path)
+    except CalibrationError:
+        return False
+    return True

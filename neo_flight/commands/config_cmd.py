@@ -20,21 +20,55 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _check(args: argparse.Namespace) -> int:
     from neo_flight.config import load_config
+    from neo_flight.config_checks import environment_problems
     from neo_flight.errors import ConfigError
 
     try:
-        load_config(args.file)
+        cfg = load_config(args.file)
     except ConfigError as exc:
         print(f"{args.file}: {len(exc.problems)} problem(s)")
         for p in exc.problems:
             print(f"  - {p}")
         return 1
-    print(f"{args.file}: OK")
+    errors, warnings = environment_problems(cfg)
+    errors += _calibration_problems(cfg.estimation.calibration_file)
+    for w in warnings:
+        print(f"{args.file}: warning: {w}")
+    if errors:
+        print(f"{args.file}: {len(errors)} problem(s)")
+        for p in errors:
+            print(f"  - {p}")
+        return 1
+    print(f"{args.file}: OK" + (f" ({len(warnings)} warning(s))" if warnings else ""))
     return 0
+
+
+def _calibration_problems(path: str | None) -> list[str]:
+    """A calibration file that exists must also load (its own problems, one line each)."""
+    from pathlib import Path
+
+    from neo_flight.calibration_file import read_calibration
+    from neo_flight.errors import CalibrationError
+
+    if not path or not Path(path).is_file():
+        return []  # a missing file is reported by environment_problems
+    try:
+        read_calibration(path)
+    except CalibrationError as exc:
+        return [f"estimation.calibration_file: {line.strip().lstrip('- ')}" for line in str(exc).splitlines()
+                if line.strip()]
+    return []
 
 
 def _show(args: argparse.Namespace) -> int:
     from neo_flight.config import config_to_mapping, load_config
 
-    yaml.safe_dump(config_to_mapping(load_config(args.file)), sys.stdout, sort_keys=False)
+    from neo_flight.errors import ConfigError
+
+    try:
+        cfg = load_config(args.file)
+    except ConfigError as exc:
+        print(str(exc), file=sys.stderr)
+        return 1
+    yaml.safe_dump(config_to_mapping(cfg), sys.stdout, sort_keys=False)
     return 0

@@ -29,6 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--codec", choices=("auto", "h264", "mp4v"), default="auto",
                    help="video codec: h264 needs PyAV (neo-flight[video]); auto picks it when installed")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    from neo_flight.commands.view_support import add_view_argument
+
+    add_view_argument(p, "play the log through the ground view page (time slider; STOP disabled) on "
+                         "[HOST:]PORT (default 127.0.0.1:8765) until Ctrl-C")
     p.set_defaults(func=run)
 
 
@@ -40,11 +44,20 @@ def run(args: argparse.Namespace) -> int:
     records = list(read_log(log_path))
     if not any(r.get("type") == "frame" for r in records):
         raise InvalidInputError(f"flight log {log_path} holds no frame records: nothing to replay")
-    out = Path(args.out) if args.out else log_path.parent
-    out.mkdir(parents=True, exist_ok=True)
-    summary = summarize(records, truncated=_last_line_truncated(log_path))
+    out = Path(args.out) if args.out else log_path.parent  # replay keeps writing beside its log
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(f"--out {out}: cannot write there ({exc.strerror or exc}); choose a folder "
+                                f"you can write to") from exc
+    try:
+        summary = summarize(records, truncated=_last_line_truncated(log_path))
+        text = format_summary(summary)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        raise InvalidInputError(f"flight log {log_path} holds records of an unexpected shape ({exc!r}); "
+                                f"is it a NeoFlight flight.jsonl, written by this version?") from exc
     print(f"flight log {log_path}")
-    print(format_summary(summary))
+    print(text)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str), encoding="utf-8")
     print(f"summary written to {out / 'summary.json'}")
 
@@ -64,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
         n, skipped, path, codec = render_video(records, frames_dir, out / VIDEO_NAME, fps=args.fps, codec=args.codec)
         note = f" ({skipped} records had no recorded frame)" if skipped else ""
         print(f"video written: {path} ({n} frames, {codec}){note}")
+    if getattr(args, "view", None) is not None:
+        from neo_flight.commands.view_support import serve_replay
+
+        return serve_replay(records, log_path, Path(args.frames) if args.frames else None, args.view)
     return 0
 
 
@@ -103,6 +120,7 @@ def summarize(records: Sequence[Mapping[str, Any]], truncated: bool = False) -> 
         "recalibrations": sum(1 for r in frames if r.get("recalibrated")),
         "vip_distance_m": _vip_distance_stats(frames),
         "truncated_last_record": truncated,
+        "ends_in_flight": _ends_in_flight(last),
     }
     if any(r.get("truth") for r in frames):
         from neo_flight.config import FollowConfig
@@ -114,6 +132,15 @@ def summarize(records: Sequence[Mapping[str, Any]], truncated: bool = False) -> 
             sim_seconds=out["duration_s"], wall_seconds=0.0, d_band=(fc.d_min, fc.d_max),
         )
     return out
+
+
+def _ends_in_flight(last: Mapping[str, Any]) -> bool:
+    """True when the last record is neither landed nor before take-off: the run was cut short."""
+    tel = last.get("telemetry") or {}
+    state = last.get("state")
+    if not last or state in ("landed", "preflight"):
+        return False
+    return not (isinstance(tel, Mapping) and tel.get("armed") is False)
 
 
 def _finite(v: Any) -> bool:
@@ -150,6 +177,9 @@ def format_summary(s: Mapping[str, Any]) -> str:
                  f"final state {s['final_state']}" + (", disarmed" if s["final_armed"] is False else ""))
     if s["truncated_last_record"]:
         lines.append("note: the last record was truncated (process killed?) and is skipped")
+    if s.get("ends_in_flight"):
+        lines.append(f"note: the log ends in flight (state {s['final_state']}): the run was cut short "
+                     f"(process killed or crashed); what the vehicle did afterwards is not in this log")
     lines.append(f"state transitions ({len(s['transitions'])}):")
     for tr in s["transitions"]:
         lines.append(f"  {_fmt(tr['t'], '8.2f')} s  {tr['from'] or '-':>9s} -> {tr['to']:<9s} {tr['reason']}")
@@ -181,7 +211,8 @@ def format_summary(s: Mapping[str, Any]) -> str:
         c = m["cues"]
         lines.append(f"  hazards true {c['hazards_true']}, cued {c['hazards_cued']}, recall {_fmt(c['recall'], '.1%')}, "
                      f"false alarms/min {_fmt(c['false_alarms_per_min'])}")
-        lines.append(f"  outcome {m['failsafe']['outcome']}")
+        outcome = m["failsafe"]["outcome"]
+        lines.append(f"  outcome {'cut short in flight (' + outcome + ')' if s.get('ends_in_flight') else outcome}")
     return "\n".join(lines)
 
 
