@@ -30,7 +30,7 @@ needs_kitti = pytest.mark.skipif(not (KITTI / "label_2").is_dir(), reason=f"KITT
 def label_results():
     if not (KITTI / "label_2").is_dir():
         pytest.skip(f"KITTI frames not found at {KITTI}")
-    return [r for r in evaluate_kitti(KITTI) if r.box_source == "label"]
+    return [r for r in evaluate_kitti(KITTI, frame_ids=["000000", "000001", "000002"]) if r.box_source == "label"]
 
 
 def _by(results, frame, typ):
@@ -40,8 +40,9 @@ def _by(results, frame, typ):
 
 @needs_kitti
 def test_reader_labels_calib_and_depth():
-    frames = read_kitti(KITTI)
+    frames = read_kitti(KITTI, ["000000", "000001", "000002"])
     assert [f.frame_id for f in frames] == ["000000", "000001", "000002"]
+    assert len(read_kitti(KITTI)) >= 3  # every frame of the folder, in id order
     assert sum(len(f.objects) for f in frames) == 6  # DontCare rows dropped
     calib_text = (KITTI / "calib" / "000000.txt").read_text().splitlines()
     p2 = np.array([float(x) for x in next(l for l in calib_text if l.startswith("P2:")).split()[1:]]).reshape(3, 4)

@@ -17,7 +17,8 @@ from neo_flight.benchmarks import StageResult, time_stage
 
 __all__ = ["stages", "OVERHEAD_TARGET_MS"]
 
-OVERHEAD_TARGET_MS = 8.0
+#: Everything but the networks' inference, per 1280x720 frame (issue 15: <= 3 ms).
+OVERHEAD_TARGET_MS = 3.0
 _W, _H = 1280, 720
 
 
@@ -26,6 +27,22 @@ def _frame(seed: int = 0) -> np.ndarray:
     img = rng.integers(60, 160, (_H, _W, 3), dtype=np.uint8)
     img[300:510, 560:728] = (40, 255, 220)        # a vest 210 px tall
     img[200:420, 900:1150] = 255                  # a bright "object" for the bright-box graph
+    return img
+
+
+def _bench_image(path: str | None) -> np.ndarray:
+    """The synthetic frame, or a real image resized to 1280x720 with the same vest patch painted on."""
+    if not path:
+        return _frame()
+    import cv2
+
+    from neo_flight.errors import InvalidInputError
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InvalidInputError(f"--image {path}: not a readable image")
+    img = cv2.resize(img, (_W, _H), interpolation=cv2.INTER_AREA)
+    img[300:510, 1000:1168] = (40, 255, 220)  # the VIP's vest, beside the image's own objects
     return img
 
 
@@ -54,7 +71,7 @@ def stages(args: Any) -> list[StageResult]:
     from neo_flight.types import CameraIntrinsics, Frame
 
     n = int(getattr(args, "n", None) or 50)
-    img = _frame()
+    img = _bench_image(getattr(args, "image", None))
     out: list[StageResult] = []
     det_path, depth_path = getattr(args, "detector", None), getattr(args, "depth", None)
     with tempfile.TemporaryDirectory() as tmp:
@@ -62,11 +79,16 @@ def stages(args: Any) -> list[StageResult]:
             det = OnnxYoloDetector(det_path)
             out += _network_stages(f"perception.detector[{det.layout}]", lambda: det.preprocess(img), det.infer,
                                    det.postprocess, n)
+            if getattr(args, "detector_tile_px", 0):
+                from neo_flight.perception.tiling import TiledDetector
+
+                det = TiledDetector(det, args.detector_tile_px, interval_s=getattr(args, "detector_tile_interval", 0.0))
         else:
             det = OnnxYoloDetector(tg.save(tg.bright_box_yolov8(names=["person", "car"], n_anchors=8400),
                                            Path(tmp) / "det.onnx"))
         if depth_path:
-            depth = OnnxDepthModel(depth_path, kind=getattr(args, "depth_kind", None) or "monodepth2")
+            depth = OnnxDepthModel(depth_path, kind=getattr(args, "depth_kind", None) or "monodepth2",
+                                   input_width=getattr(args, "depth_input_width", None))
             out += _network_stages(f"perception.depth[{depth.kind}]", lambda: depth.preprocess(img),
                                    depth.infer_blob, depth.postprocess, n)
         else:
@@ -82,14 +104,21 @@ def stages(args: Any) -> list[StageResult]:
         for i in range(n):
             f = Frame(img, (i + 5) / 30.0, i + 5)
             t0 = time.perf_counter()
-            p.process(f)
+            scene = p.process(f)
             dt = time.perf_counter() - t0
             total[i] = dt
-            overhead[i] = dt - det.last_timings["inference"] - depth.last_timings["inference"]
+            overhead[i] = dt - scene.timings.get("detector.inference", 0.0) - scene.timings.get("depth.inference", 0.0)
         which = "given networks" if (det_path or depth_path) else "tiny generated graphs"
         out.append(_result("perception.pipeline_total", total, {"networks": which}))
         med = float(np.median(overhead)) * 1e3
         out.append(_result("perception.pipeline_overhead", overhead,
                            {"target_ms": OVERHEAD_TARGET_MS, "meets_target": "yes" if med <= OVERHEAD_TARGET_MS else "no",
                             "frame": f"{_W}x{_H}"}))
+        from neo_flight.benchmarks.overhead import overhead_stages
+
+        out += overhead_stages(det, depth, img, intr, cal, n, OVERHEAD_TARGET_MS)
+        if det_path and depth_path and float(getattr(args, "seconds", 10.0) or 0) > 0:
+            from neo_flight.benchmarks.realtime import realtime_stages
+
+            out += realtime_stages(args, det, depth, img, intr, cal)
     return out

@@ -23,6 +23,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run only this stage or module (repeatable), e.g. estimation or estimation.scene")
     p.add_argument("--detector", metavar="FILE", help="ONNX detector for the perception stages")
     p.add_argument("--depth", metavar="FILE", help="ONNX depth model for the perception stages")
+    p.add_argument("--depth-kind", default=None, help="depth model kind: monodepth2 (default), midas, pydnet")
+    p.add_argument("--depth-input-width", type=int, default=None, metavar="PX",
+                   help="pydnet kind: input width, multiple of 64 (default 640; height from the frame's aspect)")
+    p.add_argument("--detector-tile-px", type=int, default=0, metavar="PX",
+                   help="tiled detection: tile side in frame px (0 = whole frame only)")
+    p.add_argument("--detector-tile-interval", type=float, default=0.0, metavar="S",
+                   help="run the tiles at most every S seconds of frame time (default: every frame)")
+    p.add_argument("--seconds", type=float, default=10.0,
+                   help="length of the real-time pipeline run (perception.realtime; default 10 s)")
+    p.add_argument("--repeat", type=int, default=3, help="repetitions of the real-time run (default 3)")
+    p.add_argument("--image", metavar="FILE", help="a real image (resized to 1280x720, a vest painted on) instead "
+                                                 "of the synthetic frame, so the detector has obstacles to find")
     p.add_argument("--json", metavar="OUT", help="also write the results as JSON")
     p.set_defaults(func=run)
 

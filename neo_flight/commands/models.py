@@ -9,13 +9,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     msub = p.add_subparsers(dest="models_command", metavar="ACTION", required=True)
     c = msub.add_parser("check", help="load an ONNX model and say which known layout it fits")
     c.add_argument("file", help="ONNX model file")
-    c.add_argument("--kind", choices=("auto", "detector", "monodepth2", "midas"), default="auto",
+    c.add_argument("--kind", choices=("auto", "detector", "monodepth2", "midas", "pydnet"), default="auto",
                    help="what the model should be (default: try every known layout)")
     c.set_defaults(func=_check)
 
 
 def _check(args: argparse.Namespace) -> int:
-    from neo_flight.errors import ModelError
+    from neo_flight.errors import ModelError, PerceptionError
     from neo_flight.perception.onnx_session import create_session, model_info
 
     info = model_info(create_session(args.file), args.file)  # ModelError for a missing/unreadable file
@@ -33,17 +33,23 @@ def _check(args: argparse.Namespace) -> int:
 
         try:
             d = OnnxYoloDetector(args.file)
+            _probe_finite(d)
             fits.append(f"detector layout {d.layout} ({d.num_classes} classes, input {d.input_w}x{d.input_h})")
-        except ModelError as exc:
+        except (ModelError, PerceptionError) as exc:
             why.append(f"detector: {exc}")
-    for kind in ("monodepth2", "midas"):
+    from neo_flight.perception.depth import DEPTH_KINDS
+
+    for kind in DEPTH_KINDS:
         if args.kind not in ("auto", kind):
             continue
         from neo_flight.perception.depth import OnnxDepthModel
 
         try:
             m = OnnxDepthModel(args.file, kind=kind)
-            fits.append(f"depth model usable as {kind} (input {m.input_w}x{m.input_h})")
+            size = (f"input {m.input_w}x{m.input_h}" if not m.nhwc else
+                    f"NHWC disparity, input sides multiples of 64 at the frame's aspect, e.g. {m.input_w}x{m.input_h}; "
+                    f"stereo constant {m.stereo_constant} m")
+            fits.append(f"depth model usable as {kind} ({size})")
         except ModelError as exc:
             why.append(f"{kind}: {exc}")
     if fits:
@@ -54,3 +60,10 @@ def _check(args: argparse.Namespace) -> int:
     for w in why:
         print(f"    - {w}")
     return 1
+
+
+def _probe_finite(detector) -> None:
+    """Run the detector once on a mid-grey frame: a NaN/inf output raises PerceptionError (never 'no detections')."""
+    import numpy as np
+
+    detector.detect(np.full((detector.input_h, detector.input_w, 3), 114, np.uint8))

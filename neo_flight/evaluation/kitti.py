@@ -130,7 +130,10 @@ def read_kitti_labels(path: str | Path, keep_dontcare: bool = False) -> list[Kit
         cols = line.split()
         if not cols:
             continue
-        if len(cols) < 15:
+        if len(cols) == 16:
+            raise KittiError(f"{p}:{lineno}: 16 columns: this is a detection file (KITTI's results format adds a "
+                             f"score), not ground truth; give label_2 files with 15 columns")
+        if len(cols) != 15:
             raise KittiError(f"{p}:{lineno}: expected 15 columns (type ... rotation_y), got {len(cols)}")
         if cols[0] == "DontCare" and not keep_dontcare:
             continue
@@ -139,6 +142,9 @@ def read_kitti_labels(path: str | Path, keep_dontcare: bool = False) -> list[Kit
             box = Box(v[3], v[4], v[5], v[6])
         except (ValueError, InvalidInputError) as exc:
             raise KittiError(f"{p}:{lineno}: {exc}") from exc
+        if cols[0] != "DontCare" and (v[0] < 0 or v[1] < 0):
+            raise KittiError(f"{p}:{lineno}: truncated {cols[1]} / occluded {cols[2]}: -1 tags mark detector output "
+                             f"(or DontCare), not a labelled {cols[0]}; give ground-truth label_2 files")
         out.append(KittiObject(cols[0], v[0], int(v[1]), v[2], box, v[7], v[8], v[9], (v[10], v[11], v[12]), v[13]))
     return out
 
@@ -238,24 +244,16 @@ def read_kitti(root: str | Path, frame_ids: Sequence[str] | None = None) -> list
 
 
 def match_detections(objects: Sequence[KittiObject], detections: Sequence[Detection],
-                     classes: dict[str, str] | None = None) -> list[tuple[KittiObject, Detection | None, float]]:
-    """Greedy best-IoU match of each labelled object to a detection of a compatible class."""
-    classes = classes or {"person": "person", "car": "car", "truck": "truck", "cyclist": "person"}
-    used: set[int] = set()
-    out: list[tuple[KittiObject, Detection | None, float]] = []
-    for obj in objects:
-        want = classes.get(obj.class_name)
-        best, best_iou = None, 0.0
-        for i, det in enumerate(detections):
-            if i in used or (want is not None and det.class_name != want):
-                continue
-            iou = obj.box.iou(det.box)
-            if iou > best_iou:
-                best, best_iou = i, iou
-        if best is not None:
-            used.add(best)
-        out.append((obj, None if best is None else detections[best], best_iou))
-    return out
+                     min_iou: float = 0.5) -> list[tuple[KittiObject, Detection | None, float]]:
+    """(object, detection or None, IoU) per object: optimal one-to-one, gated, class-compatible.
+
+    See `neo_flight.evaluation.matching`; for an unmatched object the IoU is the best IoU of any
+    compatible detection (below the gate, or taken by a better match).
+    """
+    from neo_flight.evaluation.matching import match_objects
+
+    ms = match_objects([o.box for o in objects], [o.type for o in objects], detections, min_iou=min_iou)
+    return [(o, m.detection, m.iou if m.detection is not None else m.best_iou) for o, m in zip(objects, ms)]
 
 
 @dataclass(frozen=True)
@@ -274,6 +272,9 @@ class KittiObjectResult:
     #: method -> distance (m); methods: geometric, geometric_star, and depth[<normalisation>].
     estimates: dict[str, float]
     notes: tuple[str, ...] = ()
+    truncated: float = 0.0
+    #: Index of the object among its frame's labelled (non-DontCare) objects.
+    object_index: int = -1
 
     def error_pct(self, method: str) -> float:
         """(estimate - label) / label, percent: negative = nearer than the label."""
@@ -283,6 +284,7 @@ class KittiObjectResult:
         return {
             "frame": self.frame_id, "type": self.type, "class": self.class_name,
             "label_distance": self.label_distance, "height": self.height, "occluded": self.occluded,
+            "truncated": self.truncated, "object": self.object_index,
             "box_source": self.box_source, "box": list(self.box), "iou": self.iou,
             "estimates": dict(self.estimates),
             "error_pct": {k: self.error_pct(k) for k in self.estimates},
@@ -346,24 +348,26 @@ def evaluate_kitti(root: str | Path, detector: object | None = None, frame_ids: 
         if progress is not None:
             progress(i + 1, len(frames), fr.frame_id)
         sparse = fr.depth_map() if fr.velodyne_path is not None else None
-        for obj in fr.objects:
+        for k, obj in enumerate(fr.objects):
             e, notes = _estimate_kitti_box(fr, obj, obj.box, obj.class_name, sparse, est, heights)
             out.append(KittiObjectResult(fr.frame_id, obj.type, obj.class_name, obj.distance, obj.height,
-                                         obj.occluded, "label", obj.box.as_tuple(), None, e, tuple(notes)))
+                                         obj.occluded, "label", obj.box.as_tuple(), None, e, tuple(notes),
+                                         obj.truncated, k))
         if detector is None:
             continue
         import cv2
 
         image = cv2.imread(str(fr.image_path), cv2.IMREAD_COLOR)
         dets = list(detector.detect(image))  # type: ignore[attr-defined]
-        for obj, det, iou in match_detections(fr.objects, dets):
-            if det is None or iou < min_iou:
+        for k, (obj, det, iou) in enumerate(match_detections(fr.objects, dets, min_iou)):
+            if det is None:
                 out.append(KittiObjectResult(fr.frame_id, obj.type, obj.class_name, obj.distance, obj.height,
-                                             obj.occluded, "detector", obj.box.as_tuple(), iou if det else None, {},
-                                             (f"not detected (best IoU {iou:.2f} < {min_iou})",)))
+                                             obj.occluded, "detector", obj.box.as_tuple(), None, {},
+                                             (f"not detected (best compatible IoU {iou:.2f}, gate {min_iou})",),
+                                             obj.truncated, k))
                 continue
             e, notes = _estimate_kitti_box(fr, obj, det.box, det.class_name, sparse, est, heights)
             out.append(KittiObjectResult(fr.frame_id, obj.type, det.class_name, obj.distance, obj.height,
                                          obj.occluded, "detector", det.box.as_tuple(), iou, e,
-                                         tuple(notes) + (f"detector score {det.score:.2f}",)))
+                                         tuple(notes) + (f"detector score {det.score:.2f}",), obj.truncated, k))
     return out

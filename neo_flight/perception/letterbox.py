@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from neo_flight.errors import InvalidInputError
+from neo_flight.perception.resize_cache import shared_resize
 
 __all__ = ["LetterboxMeta", "Letterbox", "as_bgr_image"]
 
@@ -101,7 +102,7 @@ class Letterbox:
             self._key = key
         if (nw, nh) != (w, h):
             # INTER_LINEAR as Ultralytics and YOLOX resize (INTER_AREA is ~3x slower here).
-            resized = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_LINEAR)
+            resized = shared_resize(image, (nw, nh))
         else:
             resized = image
         order = (2, 1, 0) if self.rgb else (0, 1, 2)

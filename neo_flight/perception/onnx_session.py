@@ -82,13 +82,17 @@ def create_session(model_path: str | Path, *, providers: Sequence[str] | None = 
     import onnxruntime as ort
 
     p = Path(model_path)
+    if p.is_dir():
+        raise ModelError(f"model path {p} is a folder, not a model file: give the .onnx file inside it")
     if not p.is_file():
         raise ModelError(
             f"model file {p} does not exist: models are never downloaded; export it on a machine with "
             f"internet (see the README, 'Perception models') and give its path in models.* of the config"
         )
     so = ort.SessionOptions()
-    so.log_severity_level = 3  # some exports print harmless initializer warnings
+    # Some exports print harmless initializer warnings; a failed run (e.g. a probe of the wrong layout)
+    # raises an exception with the same message, so the log is left to fatal errors only.
+    so.log_severity_level = 4
     if threads is not None:
         so.intra_op_num_threads = int(threads)
         so.inter_op_num_threads = 1

@@ -17,6 +17,7 @@ import numpy as np
 
 from neo_flight.config import VestConfig
 from neo_flight.perception.letterbox import as_bgr_image
+from neo_flight.perception.resize_cache import shared_resize
 from neo_flight.types import Box, Detection
 
 __all__ = ["VestDetector", "VEST_CLASS", "hsv_ranges_from_pixels"]
@@ -40,9 +41,8 @@ class VestDetector:
         """(cleaned mask, HSV image, scale) at the processing scale."""
         c = self.config
         s = self._scale(image.shape[1])
-        small = image if s == 1.0 else cv2.resize(image, (max(1, round(image.shape[1] * s)),
-                                                           max(1, round(image.shape[0] * s))),
-                                                  interpolation=cv2.INTER_LINEAR)
+        small = image if s == 1.0 else shared_resize(image, (max(1, round(image.shape[1] * s)),
+                                                              max(1, round(image.shape[0] * s))))
         hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
         mask = None
         for lo, hi in self._ranges:
@@ -65,8 +65,9 @@ class VestDetector:
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         min_area = c.min_area_px * s * s
         mh, mw = mask.shape
-        groups = _merge_stripes([(int(st[0]), int(st[1]), int(st[2]), int(st[3]), int(st[4]), [i])
-                                 for i, st in enumerate(stats) if i > 0 and st[4] >= 0.25 * min_area])
+        big = np.flatnonzero(stats[:, 4] >= 0.25 * min_area)
+        groups = _merge_stripes([(int(st[0]), int(st[1]), int(st[2]), int(st[3]), int(st[4]), [int(i)])
+                                 for i, st in zip(big, stats[big].tolist()) if i > 0])
         out: list[tuple[float, Detection]] = []
         for x, y, w, h, area, ids in groups:
             if area < min_area or min(w, h) < max(2.0, c.min_side_px * s):
@@ -96,29 +97,50 @@ class VestDetector:
         return [d for _, d in out[: c.max_candidates]]
 
 
+def _stripe_pairs(b: np.ndarray, i: int | None = None) -> np.ndarray:
+    """Whether blob pairs (rows x, y, w, h) stack with a small gap; all pairs, or row i against all."""
+    a = b if i is None else b[i:i + 1]
+    ax1, ay1, ax2, ay2 = (a[:, k][:, None] for k in range(4))
+    bx1, by1, bx2, by2 = (b[:, k][None, :] for k in range(4))
+    ox = np.minimum(ax2, bx2) - np.maximum(ax1, bx1)
+    ux = np.maximum(ax2, bx2) - np.minimum(ax1, bx1)
+    gap = np.maximum(ay1, by1) - np.minimum(ay2, by2)
+    return (ox >= 0.7 * ux) & (gap <= 0.35 * np.maximum(ay2 - ay1, by2 - by1))
+
+
 def _merge_stripes(blobs: list[tuple[int, int, int, int, int, list[int]]]
                    ) -> list[tuple[int, int, int, int, int, list[int]]]:
-    """Join blobs stacked above each other with a small gap: a vest cut by its reflective stripes."""
-    blobs = list(blobs)
-    merged = True
-    while merged and len(blobs) > 1:
-        merged = False
-        for i in range(len(blobs)):
-            for j in range(i + 1, len(blobs)):
-                a, b = blobs[i], blobs[j]
-                ox = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
-                ux = max(a[0] + a[2], b[0] + b[2]) - min(a[0], b[0])
-                gap = max(a[1], b[1]) - min(a[1] + a[3], b[1] + b[3])
-                if ox >= 0.7 * ux and gap <= 0.35 * max(a[3], b[3]):
-                    x1, y1 = min(a[0], b[0]), min(a[1], b[1])
-                    x2, y2 = max(a[0] + a[2], b[0] + b[2]), max(a[1] + a[3], b[1] + b[3])
-                    blobs[i] = (x1, y1, x2 - x1, y2 - y1, a[4] + b[4], a[5] + b[5])
-                    del blobs[j]
-                    merged = True
-                    break
-            if merged:
-                break
-    return blobs
+    """Join blobs stacked above each other with a small gap: a vest cut by its reflective stripes.
+
+    Repeatedly merges the first pair (in list order) that stacks, as a plain double loop would,
+    with the pair test vectorised: a street scene holds hundreds of small coloured blobs.
+    """
+    n = len(blobs)
+    if n < 2:
+        return list(blobs)
+    box = np.array([[x, y, x + w, y + h] for x, y, w, h, _, _ in blobs], np.float64)
+    area = [int(bl[4]) for bl in blobs]
+    ids = [list(bl[5]) for bl in blobs]
+    alive = np.ones(n, bool)
+    pairs = np.triu(_stripe_pairs(box), 1)
+    while True:
+        hits = np.flatnonzero(pairs)
+        if hits.size == 0:
+            break
+        i, j = divmod(int(hits[0]), n)
+        box[i, :2] = np.minimum(box[i, :2], box[j, :2])
+        box[i, 2:] = np.maximum(box[i, 2:], box[j, 2:])
+        area[i] += area[j]
+        ids[i] += ids[j]
+        alive[j] = False
+        pairs[j, :] = False
+        pairs[:, j] = False
+        row = _stripe_pairs(box, i)[0] & alive
+        row[i] = False
+        pairs[i, :] = row & (np.arange(n) > i)
+        pairs[:, i] = row & (np.arange(n) < i)
+    return [(int(box[k, 0]), int(box[k, 1]), int(box[k, 2] - box[k, 0]), int(box[k, 3] - box[k, 1]), area[k], ids[k])
+            for k in range(n) if alive[k]]
 
 
 def hsv_ranges_from_pixels(bgr_pixels: np.ndarray, *, hue_margin: int = 4, low_pct: float = 5.0,

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from neo_flight.errors import ModelError
+from neo_flight.perception.nonfinite import check_finite_output
 from neo_flight.perception.coco import COCO80
 from neo_flight.perception.letterbox import Letterbox, LetterboxMeta, as_bgr_image
 from neo_flight.perception.onnx_session import (
@@ -238,6 +239,7 @@ class OnnxYoloDetector:
     def postprocess(self, out: np.ndarray, meta: LetterboxMeta) -> list[Detection]:
         if out.ndim != len(self.output_shape) or out.shape[1:] != self.output_shape[1:]:
             raise ModelError(f"{self.path}: output shape changed to {list(out.shape)}, expected {list(self.output_shape)}")
+        check_finite_output(self, out)
         if self.layout == "yolov8":
             xyxy, score, cls = decode_yolov8(out, self.conf)
         elif self.layout == "yolox":
