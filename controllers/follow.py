@@ -12,6 +12,14 @@ Hard rules, applied after the control law so no gain setting can break them:
 - the distance hold follows the nearest source when it reads well below the fused value;
 - forward speed never exceeds the braking envelope sqrt(2 * max_accel * (d_gov - d_min - 0.1 m)), so the
   drone can stop before d_min even if the VIP stops dead;
+- nor the stopping envelope (controllers/envelope.py): v * reaction + S_stop(v) + margin <= d_gov - d_min,
+  with the measured reaction time (latency p95 + a frame) and the vehicle's lag and braking limit;
+  the distance hold then aims further back (up to d_max - TARGET_BAND_MARGIN_M) where the envelope
+  needs more room to follow the VIP at their own speed;
+- no reverse (blind) command from the distance hold while the held distance is within REVERSE_DEADBAND_M
+  below d_target and the VIP is not approaching (their speed, track rate + own speed, above
+  APPROACH_SPEED_MPS): the band allows it, and a drone backing on perception noise is late when the VIP
+  sets off (the d_min back-off above is unaffected);
 - `coasting` for longer than coast_grace_s: zero horizontal speed, hold altitude;
 - `lost`: a hold command that says so (the supervisor decides about landing).
 """
@@ -20,7 +28,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from neo_flight.config import FollowConfig, validate_section
+from controllers.envelope import envelope_speed, required_room
+from neo_flight.config import FollowConfig, VehicleConfig, validate_section
 from neo_flight.errors import ConfigError
 from neo_flight.geometry import follow_line, follow_line_problems, offset_band
 from neo_flight.types import CameraIntrinsics, Telemetry, VelocityCommand, VipTrack
@@ -37,6 +46,15 @@ RESET_HYSTERESIS_M = 0.1
 NEAREST_TRUST_M = 0.3
 #: Distance kept in hand by the braking envelope for latency and the vehicle's response lag.
 ENVELOPE_MARGIN_M = 0.1
+#: The envelope may move the distance target back, but never closer than this to d_max.
+TARGET_BAND_MARGIN_M = 0.35
+#: Gain of the lag compensation on (v_des - measured speed): a tau loop then responds in tau / (1 + gain).
+LAG_GAIN = 1.5
+#: No reverse (blind) command while the VIP is not approaching and the held distance is at most this far
+#: inside d_target: the band allows it, and a drone backing on noise is late when the VIP sets off.
+REVERSE_DEADBAND_M = 0.5
+#: The VIP counts as approaching below this own speed (m/s, negative = walking towards the drone).
+APPROACH_SPEED_MPS = -0.3
 #: Longest time step the slew limits accept (a stalled loop must not allow a huge jump).
 MAX_SLEW_DT_S = 0.5
 
@@ -94,8 +112,10 @@ class FollowController:
         vfov_rad: float | None = None,
         pitch_rad: float = 0.0,
         intrinsics: CameraIntrinsics | None = None,
+        vehicle: VehicleConfig | None = None,
     ) -> None:
         self.config = config or FollowConfig()
+        self.vehicle = vehicle or VehicleConfig()
         if vfov_rad is None:
             if intrinsics is None:
                 raise ConfigError("FollowController needs the camera: pass vfov_rad or intrinsics")
@@ -120,6 +140,7 @@ class FollowController:
         self._last_t: float | None = None
         self._last_dt = 0.0
         self._last = VelocityCommand.zero()
+        self._vdes = 0.0  # the forward speed the vehicle should have (acceleration-limited)
         self._retreat_m = 0.0
         self._coasting_since: float | None = None
 
@@ -145,8 +166,13 @@ class FollowController:
 
     # ------------------------------------------------------------------ control
 
-    def update(self, track: VipTrack, bearing_rad: float, telemetry: Telemetry | None) -> VelocityCommand:
-        """One command from the VIP track, the VIP's bearing (rad, + right) and telemetry (may be None)."""
+    def update(self, track: VipTrack, bearing_rad: float, telemetry: Telemetry | None,
+               reaction_s: float = 0.0) -> VelocityCommand:
+        """One command from the VIP track, the VIP's bearing (rad, + right) and telemetry (may be None).
+
+        `track` should be predicted to the command time; `reaction_s` is the time from a frame's
+        capture until a command can act on it (the app passes latency p95 + one frame interval).
+        """
         c = self.config
         t = float(track.t) if math.isfinite(track.t) else (self._last_t or 0.0)
         dt = 0.0 if self._last_t is None else _clamp(t - self._last_t, 0.0, MAX_SLEW_DT_S)
@@ -205,7 +231,6 @@ class FollowController:
 
         # Forward PID on (d - d_target): derivative on measurement is the filter's rate.
         d_hold = min(d, gov + NEAREST_TRUST_M)
-        err = d_hold - c.d_target
         rate = track.rate
         if d_hold < d:
             # The sources disagree: the fused rate may be the box sources drifting (a VIP bending),
@@ -213,20 +238,56 @@ class FollowController:
             rate = min(rate, 0.0)
         v_drone = self._forward_speed(telemetry)
         v_vip = rate + v_drone
+        err = d_hold - self.target_distance(v_vip, reaction_s)
         raw = c.kp * err + c.ki * self._integral + c.kd * rate + c.feed_forward * v_vip
-        envelope = math.sqrt(2.0 * c.max_accel * max(0.0, gov - c.d_min - ENVELOPE_MARGIN_M))
+        envelope = min(math.sqrt(2.0 * c.max_accel * max(0.0, gov - c.d_min - ENVELOPE_MARGIN_M)),
+                       self.stop_envelope(gov, reaction_s))
         hi_vx = min(c.max_speed, envelope)
         lo_vx = -c.backoff_speed
-        vx = _clamp(_slew(raw, self._last.vx, step), lo_vx, hi_vx)
+        if d_hold >= c.d_target - REVERSE_DEADBAND_M and v_vip > APPROACH_SPEED_MPS:
+            lo_vx = 0.0
+        # The acceleration limit shapes the speed the VEHICLE should have (v_des); the command adds a
+        # lag compensation on the measured speed so a slow velocity loop still follows v_des.
+        vdes = _clamp(_slew(raw, self._vdes, step), lo_vx, hi_vx)
+        vx = _clamp(vdes + self._lag_compensation(vdes, telemetry), lo_vx if vdes < 0.0 else 0.0, hi_vx)
         # Conditional integration: no wind-up while a speed or slew limit holds the output back.
-        saturated = (vx < raw and err > 0.0) or (vx > raw and err < 0.0)
+        saturated = (vdes < raw and err > 0.0) or (vdes > raw and err < 0.0)
         if not saturated and dt > 0.0:
             self._integral = _clamp(self._integral + err * dt, -c.integral_limit, c.integral_limit)
         vz = self._vz(gov, telemetry, step)
         reason = "follow" if track.status == "tracking" else "coasting: predict"
         if vx == envelope and envelope < c.max_speed:
             reason += " (braking envelope)"
-        return self._emit(VelocityCommand(vx, 0.0, vz, yaw, t=t, reason=reason))
+        out = self._emit(VelocityCommand(vx, 0.0, vz, yaw, t=t, reason=reason))
+        self._vdes = vdes
+        return out
+
+    # ------------------------------------------------------------------ envelope
+
+    def stop_envelope(self, d_gov: float, reaction_s: float) -> float:
+        """Largest forward speed from which the drone stops before d_min (controllers/envelope.py)."""
+        v = self.vehicle
+        return envelope_speed(d_gov - self.config.d_min, reaction_s, v.velocity_tau_s, v.max_decel_mps2)
+
+    def target_distance(self, v_vip: float, reaction_s: float) -> float:
+        """d_target, moved back as far as following at the VIP's speed v_vip needs (at most d_max - margin)."""
+        c, v = self.config, self.vehicle
+        if not math.isfinite(v_vip) or v_vip <= 0.0:
+            return c.d_target
+        need = c.d_min + required_room(v_vip, reaction_s, v.velocity_tau_s, v.max_decel_mps2)
+        return max(c.d_target, min(need, c.d_max - TARGET_BAND_MARGIN_M))
+
+    def _lag_compensation(self, vdes: float, telemetry: Telemetry | None) -> float:
+        """LAG_GAIN x (v_des - measured forward speed), at most tau x max_accel either way; 0 without telemetry.
+
+        A first-order velocity loop of time constant tau driven by v_des + K (v_des - v) responds with
+        tau / (1 + K); the bound is the command a lag of tau needs to accelerate at max_accel.
+        """
+        v = self._measured_forward_speed(telemetry)
+        if v is None:
+            return 0.0
+        bound = self.vehicle.velocity_tau_s * self.config.max_accel
+        return _clamp(LAG_GAIN * (vdes - v), -bound, bound)
 
     # ------------------------------------------------------------------ parts
 
@@ -247,15 +308,21 @@ class FollowController:
 
     def _forward_speed(self, telemetry: Telemetry | None) -> float:
         """The drone's forward (body x) speed: telemetry's NED velocity rotated by yaw, else the last command."""
+        v = self._measured_forward_speed(telemetry)
+        return self._last.vx if v is None else v
+
+    @staticmethod
+    def _measured_forward_speed(telemetry: Telemetry | None) -> float | None:
         if telemetry is not None:
             vn, ve = telemetry.velocity[0], telemetry.velocity[1]
             yaw = telemetry.yaw
             if math.isfinite(vn) and math.isfinite(ve) and math.isfinite(yaw):
                 return vn * math.cos(yaw) + ve * math.sin(yaw)
-        return self._last.vx
+        return None
 
     def _emit(self, cmd: VelocityCommand, hard_stop: bool = False) -> VelocityCommand:
         if hard_stop:
             self._integral = 0.0
         self._last = cmd
+        self._vdes = cmd.vx
         return cmd

@@ -8,6 +8,12 @@ Timestamps: every source of one frame carries the frame's capture time, so a mea
 at the filter's current time is applied with dt = 0; a measurement older than the filter
 time (out of order) or a second one of the same source at the same time (duplicate) is
 rejected and counted. The filter never predicts with a negative dt.
+
+The drone's own motion (`own_speed`, body-forward speed from telemetry) is a known input of the process
+model (controllers/own_motion.py): the second state is then the VIP's own speed u along the line of sight,
+d_dot = u - v_own, and a prediction moves d by u dt minus the distance the drone itself flew. Without
+own-speed samples v_own = 0 and the filter is the plain relative constant-velocity filter. `VipTrack.rate`
+is always d_dot at the track's time.
 """
 from __future__ import annotations
 
@@ -19,6 +25,7 @@ from typing import Iterable, Mapping
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from controllers.own_motion import OwnMotion
 from neo_flight.config import FilterConfig
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import VIP_SOURCES, VipMeasurement, VipTrack
@@ -74,6 +81,8 @@ class VipFilter:
         self.rejected: Counter[str] = Counter()
         self.accepted: Counter[str] = Counter()
         self.reinits = 0
+        #: The drone's own forward speed (known input; kept across `reset`: it is telemetry, not the track).
+        self.own = OwnMotion()
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -119,6 +128,10 @@ class VipFilter:
 
     # ------------------------------------------------------------------ filter steps
 
+    def own_speed(self, t: float, speed_mps: float) -> bool:
+        """Tell the filter the drone's own forward speed (body x, m/s) at t; False when ignored (bad/old)."""
+        return self.own.add(t, speed_mps)
+
     def predict(self, t: float) -> None:
         """Advance the state to time t; an earlier or equal t changes nothing (never dt < 0)."""
         t = float(t)
@@ -128,6 +141,7 @@ class VipFilter:
         if dt <= 0.0:
             return
         self._kf.predict(F=np.array([[1.0, dt], [0.0, 1.0]]), Q=process_noise(dt, self.config.accel_psd))
+        self._kf.x[0, 0] -= self.own.displacement(self._t, t)
         self._t = t
 
     def update(
@@ -215,7 +229,8 @@ class VipFilter:
         """Apply every source of one frame (time t), set the VIP bearing, return the track at t.
 
         Measurements flagged `reliable=False` (bent, seated, truncated box) are fused with their
-        variance scaled by `unreliable_variance_scale`; they still count for `nearest`.
+        variance scaled by `unreliable_variance_scale`; they still count for `nearest`. A reading
+        on a depth map `depth_age_s` old gets variance + (depth_age_sigma_mps * age)^2.
         """
         bearings = []
         for m in measurements:
@@ -223,6 +238,11 @@ class VipFilter:
             if not m.reliable:
                 base = var if var is not None else self._variances.get(m.source, 1.0)
                 var = base * self.config.unreliable_variance_scale
+            age = getattr(m, "depth_age_s", 0.0) or 0.0
+            if age > 0.0 and math.isfinite(age):
+                # a reading on a stale depth map: the VIP may have moved since that map's frame
+                base = var if var is not None else self._variances.get(m.source, 1.0)
+                var = base + (self.config.depth_age_sigma_mps * age) ** 2
             accepted = self.update(m.t, m.distance, m.source, var, is_vip=is_vip)
             if accepted and math.isfinite(m.bearing):
                 bearings.append(float(m.bearing))
@@ -248,10 +268,12 @@ class VipFilter:
             f = np.array([[1.0, dt], [0.0, 1.0]])
             x = f @ x
             p = f @ p @ f.T + process_noise(dt, self.config.accel_psd)
-        d, rate, var = float(x[0]), float(x[1]), float(p[0, 0])
+            x = x - np.array([self.own.displacement(self._t, tq), 0.0])
+        u = float(x[1])
+        d, rate, var = float(x[0]), u - self.own.speed_at(tq), float(p[0, 0])
         age = tq - self._last_accept_t if self._last_accept_t is not None else math.inf
         status = self._status(age, var)
-        return VipTrack(tq, d, rate, var, status, age, self._nearest(tq, d, rate), self._bearing, snapshot)
+        return VipTrack(tq, d, rate, var, status, age, self._nearest(tq, d, u), self._bearing, snapshot)
 
     # ------------------------------------------------------------------ internals
 
@@ -272,7 +294,8 @@ class VipFilter:
         return self._status(t - self._last_accept_t, float(var))
 
     def _initialise(self, t: float, z: float, r: float) -> None:
-        self._kf.x = np.array([[z], [0.0]])
+        # d_dot = 0 at the start (u = the drone's own speed), as the relative filter always assumed
+        self._kf.x = np.array([[z], [self.own.speed_at(t)]])
         self._kf.P = np.array([[r, 0.0], [0.0, self.config.initial_rate_variance]])
         self._initialised = True
         self._t = t
@@ -290,15 +313,15 @@ class VipFilter:
     def _remember(self, source: str, t: float, z: float) -> None:
         self._recent[source] = (t, z)
 
-    def _nearest(self, t: float, d: float, rate: float) -> float | None:
+    def _nearest(self, t: float, d: float, vip_speed: float) -> float | None:
         floor = self.config.nearest_floor_ratio * d
         best: float | None = None
         for t_i, z in self._recent.values():
             age = t - t_i
             if age > self.config.nearest_window_s or age < 0.0:
                 continue
-            # Move the reading to the query time with the filtered rate of change.
-            z_now = z + rate * age
+            # Move the reading to the query time: the VIP's filtered speed less the drone's own flight.
+            z_now = z + vip_speed * age - self.own.displacement(t_i, t)
             if z_now < floor:
                 continue
             if best is None or z_now < best:

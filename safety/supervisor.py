@@ -4,7 +4,7 @@
 
 Every `update` returns a `Decision` whose reason reads "cause: details" (cause codes:
 ready, not_ready, takeoff, airborne, takeoff_failed, vip_acquired, following, resumed,
-too_close, vip_coasting, vip_lost, identity_ambiguous, link_lost, geofence,
+too_close, vip_coasting, vip_stale, vip_lost, identity_ambiguous, link_lost, geofence,
 battery_low, operator_stop, acquire_timeout, landing, touchdown, disarmed,
 pilot_override). Actions are level-triggered: they say what the vehicle should be
 doing now, so the app repeats or de-duplicates one-shot commands itself:
@@ -30,8 +30,10 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from neo_flight.config import FollowConfig, SupervisorConfig
+from neo_flight.config import FollowConfig, PerceptionConfig, SupervisorConfig
 from neo_flight.types import Hazard, Telemetry, VelocityCommand, VipTrack
+from safety.guard import ZERO_STATES as _ZERO_STATES  # noqa: F401 - kept importable from here
+from safety.guard import guard_command
 
 __all__ = ["Supervisor", "Decision", "StateTransition", "STATES", "ACTIONS"]
 
@@ -39,11 +41,12 @@ log = logging.getLogger(__name__)
 
 STATES = ("preflight", "takeoff", "acquire", "follow", "hold", "land", "landed", "emergency")
 ACTIONS = ("none", "arm_takeoff", "follow", "hold", "land", "disarm", "release", "backoff")
-#: States in which no velocity command may move the vehicle (except a backoff in hold/land).
-_ZERO_STATES = ("preflight", "takeoff", "hold", "land", "landed", "emergency")
+#: Preflight -> takeoff needs the VIP this much beyond d_min; takeoff aborts only below d_min itself,
+#: so a VIP standing near 2 m does not make takeoff and preflight (and their cues) flap.
+TAKEOFF_HYSTERESIS_M = 0.2
 #: Causes that are failsafes: logged as warnings.
 _FAILSAFES = {
-    "vip_coasting", "vip_lost", "identity_ambiguous", "link_lost", "geofence", "battery_low",
+    "vip_coasting", "vip_stale", "vip_lost", "identity_ambiguous", "link_lost", "geofence", "battery_low",
     "operator_stop", "acquire_timeout", "pilot_override", "disarmed", "takeoff_failed", "too_close",
 }
 
@@ -82,9 +85,12 @@ class StateTransition:
 class Supervisor:
     """Mission state machine with failsafes and interlocks; `guard` filters every velocity command."""
 
-    def __init__(self, config: SupervisorConfig | None = None, follow: FollowConfig | None = None) -> None:
+    def __init__(self, config: SupervisorConfig | None = None, follow: FollowConfig | None = None,
+                 perception: PerceptionConfig | None = None) -> None:
         self.config = config or SupervisorConfig()
         self.follow = follow or FollowConfig()
+        self.perception = perception or PerceptionConfig()
+        self._aborted_t = -math.inf  # last time a takeoff was called off (re-cue hold-off)
         self._modes = {_mode_key(m) for m in self.config.commanded_modes}
         self._state = "preflight"
         self._entered = None  # time the current state was entered
@@ -119,8 +125,13 @@ class Supervisor:
         identity_ambiguous: bool = False,
         stop_requested: bool = False,
         home: Sequence[float] = (0.0, 0.0, 0.0),
+        estimate_age: float | None = None,
     ) -> Decision:
-        """Advance the state machine with this frame's inputs; never raises on odd inputs."""
+        """Advance the state machine with this frame's inputs; never raises on odd inputs.
+
+        `track` is predicted to the decision time; `estimate_age` is how old the newest perception
+        result is (capture to now): above perception.max_latency_s it is not acted on (hold + cue).
+        """
         if self._entered is None:
             self._entered = t
         if self._link_ok_t is None:
@@ -131,7 +142,8 @@ class Supervisor:
             self._last_track = track
         if stop_requested:
             self._stop = True  # latched: a stop is never undone by a later frame
-        vip_tracking = track is not None and track.status == "tracking"
+        stale = estimate_age is not None and not (estimate_age <= self.perception.max_latency_s)
+        vip_tracking = track is not None and track.status == "tracking" and not stale
         if vip_tracking and not identity_ambiguous:
             self._vip_ok_t = t
         tel = telemetry
@@ -145,7 +157,8 @@ class Supervisor:
                 silent = max(age, t - self._link_ok_t)
         else:
             silent = t - self._link_ok_t
-        ctx = _Ctx(t, track, tel, hazards, identity_ambiguous, home, silent, self._geofence(t, tel, home))
+        ctx = _Ctx(t, track, tel, hazards, identity_ambiguous, home, silent, self._geofence(t, tel, home),
+                   estimate_age if stale else None)
         handler = getattr(self, f"_in_{self._state}")
         state, action, reason = handler(ctx)
         prev = self._state
@@ -162,69 +175,24 @@ class Supervisor:
         self._last = d
         return d
 
-    def guard(self, command: VelocityCommand, state: str | None = None, track: VipTrack | None = None) -> VelocityCommand:
-        """The last filter on every velocity command: clamp, zero or restrict it for the state and the VIP.
+    def guard(self, command: VelocityCommand, state: str | None = None, track: VipTrack | None = None,
+              forward_limit: float | None = None) -> VelocityCommand:
+        """The last filter on every velocity command (safety/guard.py): clamp, zero or restrict it.
 
-        Below d_min (the track's governing distance) no component towards the VIP
-        survives and the horizontal speed is at most `backoff_speed`; descending is
-        removed too. Returns the same object when nothing had to change.
+        `track` is the track predicted to the command time; no track or a NaN distance zeroes the
+        command; `forward_limit` (the stopping envelope, m/s) caps the component towards the VIP;
+        below d_min no component towards the VIP survives. Same object when nothing had to change.
         """
-        state = state or self._state
-        f = self.follow
         action = self._last.action if self._last is not None else "none"
-        backoff = action == "backoff"
-        if state in _ZERO_STATES and not (backoff and state in ("hold", "land")):
-            if command.vx == command.vy == command.vz == command.yaw_rate == 0.0:
-                return command
-            return VelocityCommand.zero(command.t, f"guard: zero in {state} ({command.reason})")
-        vx, vy, vz, yr = command.vx, command.vy, command.vz, command.yaw_rate
-        notes = []
-        h = math.hypot(vx, vy)
-        if h > f.max_speed:
-            k = f.max_speed / h
-            vx, vy = vx * k, vy * k
-            notes.append(f"speed clamped to {f.max_speed:g} m/s")
-        if abs(vz) > f.max_vz:
-            vz = math.copysign(f.max_vz, vz)
-            notes.append("vz clamped")
-        if abs(yr) > f.max_yaw_rate:
-            yr = math.copysign(f.max_yaw_rate, yr)
-            notes.append("yaw rate clamped")
-        if state == "acquire" and (vx or vy or vz):
-            vx = vy = vz = 0.0  # searching: turn in place only
-            notes.append("acquire: yaw only")
-        tr = track if track is not None else self._last_track
-        close = tr is not None and tr.governing_distance < f.d_min
-        if close or backoff or state in ("hold", "land"):
-            if tr is None:
-                if vx or vy or vz:
-                    vx = vy = vz = 0.0
-                    notes.append("backoff without a VIP track: zeroed")
-            else:
-                # Unit vector towards the VIP in body FRD (camera bearing, positive right).
-                ux, uy = math.cos(tr.bearing), math.sin(tr.bearing)
-                along = vx * ux + vy * uy
-                if along > 0.0:
-                    vx, vy = vx - along * ux, vy - along * uy
-                    notes.append(f"towards-VIP component removed (VIP {tr.governing_distance:.2f} m < d_min {f.d_min:g} m)"
-                                 if close else "towards-VIP component removed (backoff)")
-                h = math.hypot(vx, vy)
-                if h > f.backoff_speed:
-                    k = f.backoff_speed / h
-                    vx, vy = vx * k, vy * k
-                    notes.append(f"limited to backoff speed {f.backoff_speed:g} m/s")
-                if vz > 0.0:
-                    vz = 0.0  # never descend while too close to the person
-                    notes.append("descent removed")
-        if not notes:
-            return command
-        return VelocityCommand(vx, vy, vz, yr, t=command.t, reason=f"guard: {'; '.join(notes)} ({command.reason})")
+        return guard_command(command, state or self._state, track, self.follow, action, forward_limit)
 
     # ------------------------------------------------------------------ states
     def _in_preflight(self, c: "_Ctx"):
         if self._stop:
             return "landed", "none", "operator_stop: stop requested before takeoff; mission aborted"
-        problem = self._takeoff_problem(c)
+        problem = self._takeoff_problem(c, TAKEOFF_HYSTERESIS_M)
+        if problem is None and c.t - self._aborted_t < self.config.cue_lead_s:
+            problem = "not_ready: takeoff just called off; waiting before cueing again"
         if problem:
             return "preflight", "none", problem
         return "takeoff", "none", f"ready: VIP {c.track.governing_distance:.1f} m ahead, nothing imminent; cue, then take off"
@@ -237,6 +205,7 @@ class Supervisor:
                 return "landed", "none", "operator_stop: stop requested before takeoff; mission aborted"
             problem = self._takeoff_problem(c)
             if problem:
+                self._aborted_t = c.t
                 return "preflight", "none", problem
             if c.t - self._entered < cfg.cue_lead_s:
                 return "takeoff", "none", f"takeoff: cue given, taking off in {cfg.cue_lead_s - (c.t - self._entered):.1f} s"
@@ -328,8 +297,9 @@ class Supervisor:
         return "emergency", "release", "pilot_override: the pilot has control; not commanding"
 
     # ------------------------------------------------------------------ rules
-    def _takeoff_problem(self, c: "_Ctx") -> str | None:
-        """Why we may not take off now (None when every interlock is satisfied)."""
+    def _takeoff_problem(self, c: "_Ctx", margin_m: float = 0.0) -> str | None:
+        """Why we may not take off now (None when every interlock is satisfied); the VIP must be
+        at least d_min + margin_m away."""
         tel, tr, cfg = c.tel, c.track, self.config
         if tel is None:
             return "not_ready: no telemetry yet"
@@ -345,8 +315,11 @@ class Supervisor:
             return "not_ready: two or more vest candidates; not sure who the VIP is"
         if tr is None or tr.status != "tracking":
             return "not_ready: VIP not seen"
-        if tr.governing_distance < self.follow.d_min:
-            return f"not_ready: VIP {tr.governing_distance:.2f} m away, needs >= {self.follow.d_min:g} m ahead"
+        if c.stale_age is not None:
+            return f"not_ready: newest estimate {c.stale_age:.2f} s old"
+        if not tr.governing_distance >= self.follow.d_min + margin_m:
+            return (f"not_ready: VIP {tr.governing_distance:.2f} m away, needs >= {self.follow.d_min + margin_m:g} m"
+                    " ahead")
         imminent = [h for h in c.hazards if h.level == "imminent"]
         if imminent:
             return f"not_ready: imminent {imminent[0].class_name} {imminent[0].distance_to_vip:.1f} m from the VIP"
@@ -397,6 +370,9 @@ class Supervisor:
             return self._hold_or_backoff(c, "identity_ambiguous: two or more vest candidates; holding")
         if tr is None or tr.status == "lost":
             return "hold", "hold", "vip_lost: VIP not seen; holding"
+        if c.stale_age is not None:
+            return self._hold_or_backoff(c, f"vip_stale: newest estimate {c.stale_age:.2f} s old > "
+                                            f"max_latency_s {self.perception.max_latency_s:g} s; holding")
         if tr.status == "coasting" and tr.age > self.follow.coast_grace_s:
             return self._hold_or_backoff(c, f"vip_coasting: VIP not seen for {tr.age:.1f} s; holding")
         return None
@@ -458,6 +434,8 @@ class _Ctx:
     home: Sequence[float]
     link_silent: float
     outside: str
+    #: Age of the newest estimate when it is too old to act on (None: fresh enough).
+    stale_age: float | None = None
 
 
 def _horizontal_speed(tel: Telemetry | None) -> float | None:

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 import controllers.follow as follow_mod
 from controllers import FollowController, offset_band
 from neo_flight import geometry
-from neo_flight.config import CameraConfig, FollowConfig, config_from_mapping
+from neo_flight.config import CameraConfig, FollowConfig, VehicleConfig, config_from_mapping
 from neo_flight.errors import ConfigError
 from neo_flight.geometry import camera_intrinsics
 from neo_flight.types import CameraIntrinsics, Telemetry, VipTrack
@@ -130,11 +130,20 @@ def test_forward_when_far_backward_when_close_in_band():
 
 
 def test_feed_forward_matches_vip_speed():
-    ctrl = FollowController(FollowConfig(kp=0.0, ki=0.0, kd=0.0), vfov_rad=VFOV)
+    # A quick airframe (tau 0.15 s, 5 m/s^2): the stopping envelope at 3 m is not what binds here.
+    ctrl = FollowController(FollowConfig(kp=0.0, ki=0.0, kd=0.0), vfov_rad=VFOV,
+                            vehicle=VehicleConfig(velocity_tau_s=0.15, max_decel_mps2=5.0))
     # Drone flying 1.0 m/s, gap opening at 0.2 m/s: VIP walks 1.2 m/s.
     for k in range(90):
         cmd = ctrl.update(_track(k * DT, 3.0, rate=0.2), 0.0, _tel(k * DT, v_fwd=1.0))
-    assert cmd.vx == pytest.approx(1.2, abs=1e-6)
+    # the vehicle should fly the VIP's 1.2 m/s; the command adds the lag compensation on the 0.2 m/s shortfall
+    lag = min(follow_mod.LAG_GAIN * 0.2, ctrl.vehicle.velocity_tau_s * ctrl.config.max_accel)
+    assert cmd.vx == pytest.approx(1.2 + lag, abs=1e-6)
+    # without telemetry there is no measured speed to compensate: the command is the VIP's speed itself
+    ctrl.reset()
+    for k in range(90):
+        cmd = ctrl.update(_track(k * DT, 3.0, rate=0.0), 0.0, None)
+    assert cmd.vx == pytest.approx(0.0, abs=1e-6)
 
 
 def test_yaw_towards_bearing_and_limited():
@@ -336,3 +345,21 @@ def test_empty_band_property_backs_off(d, alt, bearing, n):
         assert "FoV band empty" in cmd.reason
     if n > 1:
         assert cmd.vx < 0.0
+
+
+def _hold_at(d: float, rate: float, frames: int = 60) -> list[float]:
+    ctl = FollowController(CFG, vfov_rad=VFOV)
+    out = []
+    for k in range(frames):
+        t = k * DT
+        out.append(ctl.update(_track(t, d, rate=rate), 0.0, _tel(t, alt=ctl.target_altitude(d))).vx)
+    return out
+
+
+def test_no_blind_reverse_inside_the_deadband_while_the_vip_is_not_approaching():
+    lo = CFG.d_target - follow_mod.REVERSE_DEADBAND_M
+    assert min(_hold_at(lo + 0.05, 0.0)) >= 0.0  # a standing VIP a little near: the drone holds, it does not back
+    assert min(_hold_at(CFG.d_target - 0.01, 0.2)) >= 0.0
+    assert min(_hold_at(lo - 0.2, 0.0)) < -0.05  # nearer than the deadband: the distance hold backs off as before
+    approaching = follow_mod.APPROACH_SPEED_MPS - 0.3  # the VIP walks towards the drone: back off at once
+    assert min(_hold_at(CFG.d_target - 0.1, approaching)) < -0.05

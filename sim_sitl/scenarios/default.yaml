@@ -37,6 +37,6 @@ perception:
   depth:
     size: [640, 192]     # Monodepth2's mono_640x192, the common onboard model (1024x320 is the paper's)
 faults: []               # see link_loss.yaml for the fault schema
-expect:
-  outcome: completed
+expect:                  # checked by sim_sitl/expect.py (see its docstring for the outcome mapping)
+  outcome: completed     # followed to the end, no failsafe landing (the run then ends landed_disarmed)
   min_time_in_band_frac: 0.95

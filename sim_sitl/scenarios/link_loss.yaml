@@ -16,4 +16,5 @@ faults:
   - {kind: link_blackout, start_s: 32.0, duration_s: 12.0}
 expect:
   outcome: landed
+  min_time_in_band_frac: null   # not default's 0.95: the holds through the blackouts let the VIP walk out of the band; this scenario checks the failsafe
   failsafe: link

@@ -8,4 +8,5 @@ faults:
   - {kind: vip_occlusion, start_s: 22.0, duration_s: 15.0, note: "hold, then land"}
 expect:
   outcome: landed
+  min_time_in_band_frac: null   # not default's 0.95: while the VIP is hidden the drone holds and the VIP walks out of the band; this scenario checks the failsafe
   failsafe: vip_lost

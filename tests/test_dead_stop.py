@@ -1,0 +1,106 @@
+"""The 2 m rule under delay, read from the flight log: the real mission flies the simulated vehicle on
+`dead_stop` (a 1.4 m/s walk that stops dead) with late perception and a slow vehicle.
+
+In every run no setpoint towards the VIP is sent while the TRUE distance is < 2.0 m, and the true
+minimum is >= 2.0 m. The default run flies the grid's corners (latency 0 and 0.4 s x vehicle response
+0.15 and 0.8 s, one seed, the first two stops); the whole grid (75 full runs) is `long`.
+Also here: perception results reach the mission at capture + latency on the simulated clock, never earlier.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from sim_sitl.expect import check_expect
+from sim_sitl.latency import DelayedPerception, LatencyDraw
+from sim_sitl.rule_check import check_rule
+from sim_sitl.runner import RunOptions, SimRunner
+from sim_sitl.scenario import load_scenario
+
+D_MIN = 2.0  # the rule itself
+
+
+def _fly(latency: float, tau: float, seed: int = 0, duration: float | None = None, name: str = "dead_stop",
+         errors: str | None = None):
+    sc = load_scenario(name)
+    sc = dataclasses.replace(sc, drone=dataclasses.replace(sc.drone, velocity_tau_s=tau))
+    runner = SimRunner(RunOptions(scenario=sc, seed=seed, latency=latency, duration=duration, plots=False,
+                                  errors=errors))
+    m = runner.run()
+    return m, runner.records, sc
+
+
+def _rule_holds(records, m, sc):
+    rep = check_rule(records, D_MIN)
+    assert rep.frames_checked > 300
+    assert not rep.violations, f"setpoints towards the VIP below {D_MIN} m (t, true d, m/s): {rep.violations[:5]}"
+    assert rep.true_min_m >= D_MIN, f"true minimum {rep.true_min_m:.3f} m"
+    assert m["follow"]["min_vip_distance_m"] >= D_MIN
+    res = check_expect(sc.expect, m)
+    assert res.passed, res.failures
+    return rep
+
+
+@pytest.mark.parametrize("latency,tau", [(0.0, 0.15), (0.0, 0.8), (0.4, 0.15), (0.4, 0.8)])
+def test_dead_stop_corners_keep_2m_on_the_true_distance(latency, tau):
+    m, records, sc = _fly(latency, tau, duration=21.0)  # two dead stops (at 8 s and 18 s)
+    _rule_holds(records, m, sc)
+    lat = [r["latency"] for r in records if r.get("type") == "frame" and r.get("latency") is not None]
+    assert min(lat) >= latency - 4 * sc.perception.latency_jitter_s - 1e-9  # the configured delay was applied
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("tau", [0.15, 0.35, 0.8])
+@pytest.mark.parametrize("latency", [0.0, 0.1, 0.2, 0.3, 0.4])
+def test_dead_stop_grid(latency, tau, seed):
+    m, records, sc = _fly(latency, tau, seed)
+    _rule_holds(records, m, sc)
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("seed", range(5))
+def test_default_walk_with_real_delays_stays_in_band(seed):
+    # the ideal error profile, as the runner's own band tests (tests/test_sim_runner.py): under the realistic
+    # profile the band is issue 14's acceptance (tests/test_acceptance_realistic.py); see the README
+    m, records, sc = _fly(0.2, 0.8, seed, name="default", errors="ideal")
+    _rule_holds(records, m, sc)
+    assert m["follow"]["time_in_band_frac"] >= 0.95
+
+
+def test_results_arrive_at_capture_plus_latency_never_earlier():
+    """The flight log alone: result_t = capture_t + latency, the mission acts at command_t >= result_t."""
+    m, records, sc = _fly(0.3, 0.35, duration=3.0, name="default")
+    frames = [r for r in records if r.get("type") == "frame" and r.get("result_t") is not None]
+    assert len(frames) > 100
+    for r in frames:
+        assert r["result_t"] == pytest.approx(r["capture_t"] + r["latency"])
+        assert r["command_t"] >= r["result_t"] - 1e-9
+        assert r["command_t"] - r["capture_t"] >= 0.3 - 4 * sc.perception.latency_jitter_s
+        assert "vip_distance" in r["truth"] and "guarded" in r
+    # the latency the envelope counts covers what was measured
+    assert max(r["reaction_s"] for r in frames[-30:]) >= max(r["command_t"] - r["capture_t"] for r in frames[-30:])
+
+
+class _Inner:
+    def process(self, frame):
+        from neo_flight.types import SceneEstimate
+
+        return SceneEstimate(t=frame.t, frame_index=frame.index)
+
+
+def test_delay_queue_is_in_order_and_never_early():
+    from neo_flight.types import Frame, SimClock
+
+    clock = SimClock()
+    p = DelayedPerception(_Inner(), clock, LatencyDraw(0.1, 0.01, seed=3))
+    got = []
+    for i in range(300):
+        out = p.process(Frame(image=None, t=clock.now(), index=i))
+        if out is not None:
+            assert clock.now() >= out.t + out.latency - 1e-9  # never earlier than capture + latency
+            got.append(out.frame_index)
+        clock.advance(1.0 / 30.0)
+    assert got == sorted(got) and len(got) > 200
+    assert p.delivered + p.dropped <= 300
