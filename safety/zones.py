@@ -26,6 +26,7 @@ from typing import Sequence
 from neo_flight.config import ZonesConfig
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Hazard, ObjectEstimate
+from safety.zone_evidence import TrackEvidence, class_family, nearest_lateral
 
 __all__ = ["HazardZones", "ZoneUpdate", "Transition", "classify", "TRANSITION_KINDS", "SIDES"]
 
@@ -37,6 +38,13 @@ SIDES = ("left", "ahead", "right")
 #: Severity index -> level name.
 _LEVELS = (None, "caution", "imminent")
 _SEVERITY = {None: 0, "caution": 1, "imminent": 2}
+#: A raised hazard that goes undetected keeps its level this long, s: detectors miss in bursts
+#: (occlusion, blur), and clearing it would re-raise it - a new cue - when it is seen again.
+_COAST_S = 0.5
+#: ... once its identity is established: seen on this many frames.
+_COAST_MIN_FRAMES = 5
+#: Weight of the newest frame in a track's smoothed position (~3 frames' memory, 0.1 s at 30 fps).
+_SMOOTH = 0.35
 
 
 def classify(distance_to_vip: float, bands: ZonesConfig | tuple[float, float] | None = None) -> str | None:
@@ -106,6 +114,15 @@ class _Track:
     distance: float = 0.0
     in_corridor: bool = True
     side: str = "ahead"
+    box: tuple | None = None
+    #: Identity and confirmation evidence (safety.zone_evidence); None: always confirmed.
+    evidence: TrackEvidence | None = None
+    s_lat: float = 0.0
+    s_ahead: float = 0.0
+
+    @property
+    def confirmed(self) -> bool:
+        return self.evidence is None or self.evidence.confirmed
 
 
 class HazardZones:
@@ -156,18 +173,24 @@ class HazardZones:
             p = matched.get(tr.id)
             if p is None:
                 tr.missed += 1
+                if tr.level > 0 and t - tr.last_seen <= _COAST_S and tr.evidence is not None \
+                        and tr.evidence.frames >= _COAST_MIN_FRAMES:
+                    continue  # a hazard unseen for a moment (a burst of misses) keeps its level and identity
                 raw = 0
             else:
                 tr.missed = 0
                 tr.last_seen = t
-                tr.x, tr.z = p[1], p[2]
-                raw = self._observe(tr, p[3], p[4], p[5])
+                tr.x, tr.z, tr.box = p[1], p[2], p[7]
+                self._evidence(tr, p)
+                raw = self._observe(tr, *self._smoothed(tr, p))
             self._step_level(tr, raw, t, transitions)
         for p in points:
             if p[6] is None:  # unmatched: a new tentative track
-                tr = _Track(self._next_id, p[0], p[1], p[2], t, t, deque(maxlen=self._n))
+                tr = _Track(self._next_id, p[0], p[1], p[2], t, t, deque(maxlen=self._n), box=p[7],
+                            evidence=TrackEvidence(self.config.confirm_score, self._k))
                 self._next_id += 1
-                raw = self._observe(tr, p[3], p[4], p[5])
+                self._evidence(tr, p)
+                raw = self._observe(tr, *self._smoothed(tr, p))
                 self._tracks.append(tr)
                 self._step_level(tr, raw, t, transitions)
         # Drop tracks that are inactive and have not been seen for a whole persistence window.
@@ -196,7 +219,9 @@ class HazardZones:
     def _candidates(self, obstacles: Sequence[ObjectEstimate], vip_xz: tuple[float, float]):
         """One entry per detected object (the configured method preferred), within tracking range.
 
-        Entry: [class, x, z, lateral, ahead, distance, matched_track_id].
+        Entry: [class, x, z, lateral, ahead, distance, matched_track_id, box, score, consistent].
+        Lateral is to the nearest point of the box's ground extent (`ObjectEstimate.span_x`), not its
+        centre: a car's near corner, not its middle, is what the VIP walks into.
         """
         preferred = self.config.method
         chosen: dict[tuple, ObjectEstimate] = {}
@@ -215,13 +240,15 @@ class HazardZones:
             if not (math.isfinite(x) and math.isfinite(z)):
                 dropped += 1
                 continue
-            lateral, ahead = x - xv, z - zv
+            lateral, ahead = nearest_lateral(est.span_x, x - xv, xv), z - zv
             d = math.hypot(lateral, ahead)
             if d > self._track_range:
                 continue
             if ahead < -self._hyst:
                 behind += 1  # still tracked briefly so a passed hazard clears cleanly
-            points.append([est.detection.class_name, x, z, lateral, ahead, d, None])
+            b = est.detection.box
+            points.append([est.detection.class_name, x, z, lateral, ahead, d, None, (b.x1, b.y1, b.x2, b.y2),
+                           est.detection.score, est.consistent])
         return points, dropped, behind
 
     def _match(self, points: list) -> dict[int, list]:
@@ -238,8 +265,9 @@ class HazardZones:
                 # A tentative track needs a tight match: random one-frame clutter rarely lines up twice.
                 radius = 0.5 * r
             r2 = radius * radius
+            fam = class_family(tr.class_name)
             for j, p in enumerate(points):
-                if p[0] != tr.class_name:
+                if class_family(p[0]) != fam:
                     continue
                 dx, dz = p[1] - tr.x, p[2] - tr.z
                 d2 = dx * dx + dz * dz
@@ -254,6 +282,23 @@ class HazardZones:
             p[6] = tid
             out[tid] = p
         return out
+
+    @staticmethod
+    def _smoothed(tr: _Track, p: list) -> tuple[float, float, float]:
+        """(lateral, ahead, distance) of the track, exponentially smoothed over frames (`_SMOOTH`):
+        per-frame depth noise would otherwise raise a band early on one low reading."""
+        if tr.evidence is None or tr.evidence.frames <= 1:
+            tr.s_lat, tr.s_ahead = p[3], p[4]
+        else:
+            tr.s_lat += _SMOOTH * (p[3] - tr.s_lat)
+            tr.s_ahead += _SMOOTH * (p[4] - tr.s_ahead)
+        return tr.s_lat, tr.s_ahead, math.hypot(tr.s_lat, tr.s_ahead)
+
+    @staticmethod
+    def _evidence(tr: _Track, p: list) -> None:
+        if tr.evidence is not None:
+            tr.evidence.observe(p[0], p[8], p[9])
+            tr.class_name = tr.evidence.class_name
 
     def _observe(self, tr: _Track, lateral: float, ahead: float, d: float) -> int:
         """Raw severity of this frame's measurement, with hysteresis for the track's current level."""
@@ -292,6 +337,8 @@ class HazardZones:
         elif sum(1 for s in hist if s >= 1) >= self._k:
             up = 1
         old = tr.level
+        if up > old and not tr.confirmed:
+            up = old  # not (yet) confirmed as a real object: never raised (safety.zone_evidence)
         if up > old:
             tr.level, tr.below = up, 0
             kind = "raised" if old == 0 else "escalated"
@@ -334,4 +381,6 @@ class HazardZones:
             lateral=tr.lateral,
             ahead=tr.ahead,
             in_corridor=tr.in_corridor,
+            track_id=tr.id,
+            box=tr.box,
         )

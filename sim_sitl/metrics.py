@@ -13,6 +13,8 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from safety.zones import classify
+from sim_sitl.strict_cues import strict_cue_metrics
+from sim_sitl.identity_metrics import identity_metrics
 
 __all__ = ["compute_metrics", "error_stats", "match_estimates"]
 
@@ -92,9 +94,11 @@ def compute_metrics(
     metrics["vip_distance_error_m"] = _vip_errors(truth_frames)
     metrics["obstacle_distance_error_m"] = _obstacle_errors(truth_frames)
     metrics["cues"] = _cue_metrics(truth_frames, bands, sim_seconds)
+    metrics["cues"]["strict"] = strict_cue_metrics(truth_frames, bands)  # issue 14: by object and level
     metrics["failsafe"] = _failsafe(frames)
     metrics["collisions"] = _collisions(truth_frames)
     metrics["setpoint_rate_hz"] = _setpoint_rate(truth_frames)
+    metrics["identity"] = identity_metrics(truth_frames)
     if extra:
         for k, v in extra.items():
             metrics.setdefault(k, v)
@@ -132,15 +136,21 @@ def _follow_metrics(frames: Sequence[Mapping[str, Any]], d_band: tuple[float, fl
 
 
 def _vip_errors(frames: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Per-source errors against the truth at the estimate's capture (`scene_frame`: perception may be
+    late); the filtered track, predicted to the command time, against the truth of its own frame."""
     errs: dict[str, list[float]] = {m: [] for m in (*VIP_METHODS, "filtered")}
+    by_frame = {r.get("frame"): r["truth"] for r in frames}
     for r in frames:
         truth = r["truth"]
         d_true = truth.get("vip_distance_cam")
-        if d_true is None or not truth.get("vip_visible"):
+        # only airborne frames: a landed drone watching the VIP walk 8-15 m away is not following
+        if d_true is None or not truth.get("vip_visible") or not truth.get("airborne"):
             continue
+        cap = by_frame.get(r.get("scene_frame", r.get("frame"))) or truth
+        d_cap = cap.get("vip_distance_cam") if cap.get("vip_visible") else None
         for e in (r.get("estimates") or {}).get("vip", []):
-            if e["method"] in errs and e.get("distance") is not None:
-                errs[e["method"]].append(d_true - e["distance"])
+            if e["method"] in errs and e.get("distance") is not None and d_cap is not None:
+                errs[e["method"]].append(d_cap - e["distance"])
         tr = r.get("track")
         if tr and tr.get("status") == "tracking" and tr.get("distance") is not None:
             errs["filtered"].append(d_true - tr["distance"])
@@ -149,8 +159,10 @@ def _vip_errors(frames: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def _obstacle_errors(frames: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     out: dict[str, dict[str, list[float]]] = {m: {} for m in OBSTACLE_METHODS}
+    by_frame = {r.get("frame"): r["truth"] for r in frames}
     for r in frames:
-        objs = r["truth"].get("objects", [])
+        # the truth of the frame the estimates were captured from (perception may be late)
+        objs = (by_frame.get(r.get("scene_frame", r.get("frame"))) or r["truth"]).get("objects", [])
         ests = (r.get("estimates") or {}).get("obstacles", [])
         for method in OBSTACLE_METHODS:
             mine = [e for e in ests if e["method"] == method and e.get("distance") is not None]

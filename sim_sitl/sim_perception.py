@@ -132,6 +132,15 @@ class DepthParams:
 class PerceptionParams:
     detector: DetectorParams = F(factory=DetectorParams)
     depth: DepthParams = F(factory=DepthParams)
+    #: Error profile: "realistic" (fitted to real networks, sim_sitl.realistic) or "ideal" (this module alone).
+    #: The default is "realistic": closed-loop figures are then predictions, not upper bounds (issue 14).
+    errors: str = F("realistic", choices=("realistic", "ideal"))
+    #: Perception delay, s: a frame captured at t reaches the mission at t + latency (sim_sitl/latency.py).
+    #: Default: this machine's real pipeline, YOLOX-nano + PyDNet 192x640 through onnxruntime, unloaded
+    #: (README, Simulator: 218-231 ms a frame at best, 350 ms median with the 2 cores shared).
+    latency_s: float = F(0.23, lo=0.0, hi=5.0)
+    #: Standard deviation of the per-frame latency, s (normal, clipped at 0; in-order delivery).
+    latency_jitter_s: float = F(0.03, lo=0.0, hi=5.0)
 
 
 def truth_of(frame: Frame) -> RenderResult:
@@ -234,6 +243,31 @@ class SimDetector:
         return Box(x1, y1, x2, y2)
 
 
+def _apply_gain(disp: np.ndarray, bank: np.ndarray, noise: np.float32, vi: np.ndarray, f_vest: np.ndarray | None,
+                ci: np.ndarray | None, f_car: np.ndarray | None) -> None:
+    """disp *= gain, gain = 1 + noise * bank, then * f_vest at vi, then * f_car at ci (float32, in place).
+
+    Without pixel noise (the realistic profile carries it in its own fields) the gain is exactly 1 except
+    at the vest and car pixels, and multiplying by 1.0 changes nothing: those pixels are multiplied
+    directly, the same float32 products, unless a pixel is in both sets (then its gain is a product)."""
+    disjoint = f_vest is None or f_car is None or not np.isin(ci, vi, assume_unique=True).any()
+    if noise == 0.0 and disjoint:
+        flat = disp.reshape(-1)
+        if f_vest is not None:
+            flat[vi] *= f_vest
+        if f_car is not None:
+            flat[ci] *= f_car
+        return
+    gain = bank * noise
+    gain += np.float32(1.0)
+    flat = gain.reshape(-1)
+    if f_vest is not None:
+        flat[vi] *= f_vest
+    if f_car is not None:
+        flat[ci] *= f_car
+    disp *= gain
+
+
 class SimDepthModel:
     """Monodepth2-like output from the true depth: `raw` sigmoid disparity, `scores` its depth."""
 
@@ -290,21 +324,26 @@ class SimDepthModel:
         k = int(self._rng.integers(self._BANK))
         # Multiplicative disparity error per pixel: noise, then reflective surfaces read nearer.
         # (In-place float32 arithmetic: this runs on every frame of a lockstep flight.)
-        gain = self._bank[k] * np.float32(sp.noise)
-        gain += np.float32(1.0)
-        if vest.any():
+        # Masked updates go through the masks' flat indices (one scan of the map each, not three); the
+        # same values are multiplied in the same order as `gain[mask] *= ...`.
+        vi = np.flatnonzero(vest)
+        f_vest = f_car = ci = None
+        if vi.size:
             g = self._glint[int(self._rng.integers(2))]
-            gain[vest] *= 1.0 + sp.vest_bias + sp.vest_spread * g[vest]
+            f_vest = 1.0 + sp.vest_bias + sp.vest_spread * g.reshape(-1)[vi]
         reflective = [i for i, o in enumerate(truth.objects) if o.class_name == "car"]
         if reflective:
-            lut = np.zeros(len(truth.objects) + 2, dtype=bool)
-            lut[np.asarray(reflective) + 2] = True
-            car = lut[ids + 2]  # ids: -2 background, -1 ground, i >= 0 objects
-            if car.any():
+            # ids: -2 background, -1 ground, i >= 0 objects; one comparison per car (a lookup-table gather
+            # over the whole map was a third of this function's time)
+            car = ids == reflective[0]
+            for i in reflective[1:]:
+                car |= ids == i
+            ci = np.flatnonzero(car)
+            if ci.size:
                 g = self._glint[int(self._rng.integers(2))]
-                gain[car] *= 1.0 + p.car_bias + p.car_spread * g[car]
+                f_car = 1.0 + p.car_bias + p.car_spread * g.reshape(-1)[ci]
         disp = np.divide(np.float32(sp.scale * drift * flicker), depth, dtype=np.float32)
-        disp *= gain
+        _apply_gain(disp, self._bank[k], np.float32(sp.noise), vi, f_vest, ci, f_car)
         disp += np.float32(sp.shift)
         if p.blur_px > 1:
             disp = cv2.blur(disp, (p.blur_px, p.blur_px))

@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 PAPER_HEAD = "paper (its data)"
 METHOD_LABELS = {
     "regression": "Regression", "geometric": "Geometric", "geometric_star": "Geometric*",
-    "neo": "Neo (noRC)", "neo_rc": "Neo-RC", "depth_fixed_scale": "Depth, fixed scale",
+    "neo": "Neo (noRC)", "neo_rc": "Neo-RC", "neo_rc_oracle": "Neo-RC (truth-gated)", "depth_fixed_scale": "Depth, fixed scale",
 }
 
 
@@ -363,8 +363,14 @@ def _figures(records: Sequence[EstimateRecord], out: Path, rep: ReportFiles) -> 
 
 # ------------------------------------------------------------------------------------- entry point
 def write_report(out_dir: str | Path, results: Any = None, kitti: Sequence[Any] | None = None,
-                 figures: bool = True) -> ReportFiles:
-    """Write the report files for an `EvalResults` and/or KITTI results into `out_dir`."""
+                 figures: bool = True, kitti_eval: Any = None) -> ReportFiles:
+    """Write the report files for an `EvalResults` and/or KITTI results into `out_dir`.
+
+    With `kitti_eval` (a `kitti_eval.KittiEval`), its results are the KITTI results, objects.csv
+    is written and report.md gets its section (Neo on a real network) instead of the LiDAR tables.
+    """
+    if kitti_eval is not None and kitti is None:
+        kitti = kitti_eval.results
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rep = ReportFiles(out)
@@ -382,6 +388,14 @@ def write_report(out_dir: str | Path, results: Any = None, kitti: Sequence[Any] 
         })
     if kitti:
         doc["kitti"] = [r.to_json() for r in kitti]
+    if kitti_eval is not None:
+        from dataclasses import asdict as _asdict
+
+        from neo_flight.evaluation.kitti_report import write_objects_csv
+
+        doc["kitti_neo_fits"] = {f"{fr}/{typ}": {n: _asdict(f) for n, f in d.items()}
+                                 for (fr, typ), d in kitti_eval.fits.items()}
+        rep.files.append(write_objects_csv(out / "objects.csv", kitti_eval.results))
     (out / "results.json").write_text(json.dumps(doc, indent=1, default=float))
     rep.files.append(out / "results.json")
     with (out / "results.csv").open("w", newline="") as fh:
@@ -401,7 +415,11 @@ def write_report(out_dir: str | Path, results: Any = None, kitti: Sequence[Any] 
     rep.files.append(out / "results.csv")
     if figures:
         _figures(records, out, rep)
-    md = _markdown(results, summary, kitti)
+    md = _markdown(results, summary, None if kitti_eval is not None else kitti)
+    if kitti_eval is not None:
+        from neo_flight.evaluation.kitti_report import kitti_eval_markdown
+
+        md += kitti_eval_markdown(kitti_eval)
     if rep.figures:
         md += ["## Figures", ""] + [f"![{p.stem}]({p.relative_to(out).as_posix()})" for p in rep.figures] + [""]
     md += [f"> {n}" for n in rep.notes]

@@ -18,6 +18,7 @@ import numpy as np
 from neo_flight.errors import CalibrationError, EstimationError
 from neo_flight.evaluation.dataset import FrameLabel, LabelledDataset, ObjectLabel
 from neo_flight.evaluation.metrics import EstimateRecord, distance_bin
+from neo_flight.evaluation.self_reliability import SelfReliability
 from neo_flight.types import Box
 
 __all__ = [
@@ -35,8 +36,12 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Every method the runner knows. `neo` = static calibration only (Neo-noRC); `neo_rc` = with
-#: dynamic recalibration; `depth_fixed_scale` = one global depth scale from another scene.
-METHODS = ("regression", "geometric", "geometric_star", "neo", "neo_rc", "depth_fixed_scale", "normalizations")
+#: dynamic recalibration gated by the pipeline's own reliability checks (as in flight,
+#: `self_reliability`); `neo_rc_oracle` = the same gated by the truth tags (bend, sit, truncated);
+#: `depth_fixed_scale` = one global depth scale from another scene.
+METHODS = ("regression", "geometric", "geometric_star", "neo", "neo_rc", "neo_rc_oracle", "depth_fixed_scale",
+           "normalizations")
+_RC_METHODS = ("neo_rc", "neo_rc_oracle")
 
 #: Adversarial tags that make the Regression reference unreliable for recalibration (paper §6.6).
 UNRELIABLE_REFERENCE_TAGS = ("bend", "sit", "truncated")
@@ -162,7 +167,7 @@ def calibrate(ds: LabelledDataset, opts: EvalOptions) -> Calibration:
     subset, vip = calibration_subset(ds, opts)
     cal = Calibration(frame_indices={f.index for fs in subset.values() for f in fs}, vip_id=vip)
     methods = set(opts.methods)
-    if "regression" in methods or "neo_rc" in methods:
+    if "regression" in methods or methods & set(_RC_METHODS):
         boxes, dists = [], []
         for d in opts.regression_distances:
             for f in subset.get(distance_bin(d), []):
@@ -173,7 +178,7 @@ def calibrate(ds: LabelledDataset, opts: EvalOptions) -> Calibration:
                                                          intercept=True)
         except (CalibrationError, EstimationError) as exc:
             cal.notes.append(f"regression not calibrated: {exc}")
-    depth_methods = methods & {"neo", "neo_rc", "normalizations", "depth_fixed_scale"}
+    depth_methods = methods & {"neo", "neo_rc", "neo_rc_oracle", "normalizations", "depth_fixed_scale"}
     if depth_methods:
         norms = list(est.NORMALIZATIONS) if "normalizations" in methods else [opts.normalization]
         if opts.normalization not in norms:
@@ -270,40 +275,45 @@ def evaluate(ds: LabelledDataset, opts: EvalOptions | None = None, progress: Pro
     done = 0
     for seq_name in sorted(seqs):
         frames = sorted(seqs[seq_name], key=lambda f: (f.t, f.index))
-        recal = None
-        if "neo_rc" in methods and neo is not None and cal.regression is not None and len(cal.neo_calib_scores) >= 2:
-            recal = est.Recalibrator(cal.neo_m, cal.neo_s, cal.neo_calib_scores, cal.neo_calib_distances,
-                                     window=opts.window, window_s=opts.window_s, alpha=opts.alpha, tau=opts.tau,
-                                     fps=opts.fps, seed=opts.seed)
-        m_rc, s_rc = cal.neo_m, cal.neo_s
+        recals = {}
+        if neo is not None and cal.regression is not None and len(cal.neo_calib_scores) >= 2:
+            recals = {m: est.Recalibrator(cal.neo_m, cal.neo_s, cal.neo_calib_scores, cal.neo_calib_distances,
+                                          window=opts.window, window_s=opts.window_s, alpha=opts.alpha,
+                                          tau=opts.tau, fps=opts.fps, seed=opts.seed)
+                      for m in _RC_METHODS if m in methods}
+        rc = {m: (cal.neo_m, cal.neo_s) for m in recals}
+        own = SelfReliability()
         for f in frames:
             done += 1
             if progress is not None and (done % 25 == 0 or done == total):
                 progress(done, total, seq_name)
             calib_frame = f.index in cal.frame_indices
-            depth = ds.load_depth(f) if f.has_depth and methods & {"neo", "neo_rc", "normalizations",
+            depth = ds.load_depth(f) if f.has_depth and methods & {"neo", "neo_rc", "neo_rc_oracle", "normalizations",
                                                                    "depth_fixed_scale"} else None
-            # The recalibrator sees every VIP frame, calibration frames included (they are its past).
-            if recal is not None and f.vip is not None and depth is not None:
+            # The recalibrators see every VIP frame, calibration frames included (they are their past).
+            if recals and f.vip is not None and depth is not None:
+                gates = {"neo_rc_oracle": not (set(f.vip.adversarial) & set(UNRELIABLE_REFERENCE_TAGS)),
+                         "neo_rc": own.check(f.t, f.vip.box, f.intrinsics.width, f.intrinsics.height)}
                 try:
                     score = est.normalize_score(depth, map_box(f.vip.box, f, depth), opts.normalization)
                     ref = cal.regression.distance(f.vip.box)
-                    reliable = not (set(f.vip.adversarial) & set(UNRELIABLE_REFERENCE_TAGS))
-                    m_rc, s_rc, refit = recal.update(f.t, score, ref, reliable=reliable)
-                    if refit:
-                        res.recalibrations.setdefault(seq_name, []).append(f.t)
+                    for m, recal in recals.items():
+                        m_rc, s_rc, refit = recal.update(f.t, score, ref, reliable=gates[m])
+                        rc[m] = (m_rc, s_rc)
+                        if refit and m == ("neo_rc_oracle" if "neo_rc_oracle" in recals else "neo_rc"):
+                            res.recalibrations.setdefault(seq_name, []).append(f.t)
                 except EstimationError:
                     _count(res.skipped, "neo_rc: VIP depth region empty")
             if calib_frame:
                 continue
             for o in f.objects:
-                _estimate_object(res, f, o, depth, cal, opts, geometric, neo, (m_rc, s_rc), est)
+                _estimate_object(res, f, o, depth, cal, opts, geometric, neo, rc, est)
     return res
 
 
 def _estimate_object(res: EvalResults, f: FrameLabel, o: ObjectLabel, depth: np.ndarray | None,
                      cal: Calibration, opts: EvalOptions, geometric: Callable[[float], Any], neo: Any,
-                     rc: tuple[float | None, float | None], est: Any) -> None:
+                     rc: dict[str, tuple[float | None, float | None]], est: Any) -> None:
     methods = set(opts.methods)
 
     def add(method: str, predicted: float) -> None:
@@ -335,8 +345,9 @@ def _estimate_object(res: EvalResults, f: FrameLabel, o: ObjectLabel, depth: np.
         return
     if "neo" in methods and neo is not None:
         add("neo", neo.distance(depth, box))
-    if "neo_rc" in methods and rc[0] is not None:
-        add("neo_rc", rc[0] * score + rc[1])
+    for m, (m_rc, s_rc) in rc.items():
+        if m in methods and m_rc is not None:
+            add(m, m_rc * score + s_rc)
     if "depth_fixed_scale" in methods and cal.fixed_scale is not None and f.scene != cal.fixed_scale_scene:
         add("depth_fixed_scale", cal.fixed_scale * score)
     if "normalizations" in methods:

@@ -1,0 +1,83 @@
+"""Track-level evidence for the hazard zones (issue 14): identity across confusable classes, the
+nearest ground point of a box, and when a track is confirmed enough to become a hazard.
+
+Frame-to-frame persistence (k of n) stops one-frame clutter, not a false positive that repeats at
+one place for seconds. A track is therefore *confirmed* only when, over its life:
+
+- it has been observed on at least `min_frames` frames;
+- at least one of its detections scored `confirm_score` or more (ByteTrack's rule, Zhang et al.
+  2022: tracks are born only from high-confidence detections; low-confidence ones only extend them);
+- where Neo and Geometric both placed it (`ObjectEstimate.consistent` not None), they agreed on at
+  least as many frames as they disagreed (a box with nothing of its size behind it - Neo reads the
+  ground under it, Geometric places it far away - is the usual false positive).
+
+Detectors confuse bicycle with motorcycle and car with truck from frame to frame; a track keeps its
+identity across such a family (`class_family`) and reports its majority class.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+__all__ = ["class_family", "TrackEvidence", "nearest_lateral"]
+
+#: Classes a detector confuses with each other: one track across them.
+_FAMILIES = {
+    "bicycle": "two_wheeler", "motorcycle": "two_wheeler", "scooter": "two_wheeler",
+    "car": "vehicle", "truck": "vehicle", "bus": "vehicle",
+    "person": "person", "pedestrian": "person", "bystander": "person",
+}
+
+
+def class_family(name: str) -> str:
+    """The identity family of a detector class (itself when not a known confusable class)."""
+    return _FAMILIES.get(str(name).lower(), str(name).lower())
+
+
+def nearest_lateral(span: tuple[float, float] | None, centre_lateral: float, x_vip: float) -> float:
+    """Signed lateral offset (m) from the VIP's path to the nearest point of the object's ground
+    extent; 0 when the path runs through it.
+
+    `span` holds the box edges placed at the object's measured (near) depth. For an object seen
+    obliquely the edge nearer the path is often its far end, at a greater depth, so the edge at the
+    near depth over-states how far the object reaches towards the path; the box centre under-states
+    it. The estimate is the midpoint of the two (the extent at half width)."""
+    if span is None:
+        return centre_lateral
+    lo, hi = sorted(span)
+    c = centre_lateral + x_vip
+    lo, hi = 0.5 * (lo + c) - x_vip, 0.5 * (hi + c) - x_vip
+    if lo <= 0.0 <= hi:
+        return 0.0
+    return lo if lo > 0.0 else hi
+
+
+@dataclass
+class TrackEvidence:
+    """What a zone track has shown so far (module doc)."""
+
+    confirm_score: float
+    min_frames: int
+    frames: int = 0
+    best_score: float = 0.0
+    agree: int = 0
+    disagree: int = 0
+    classes: Counter = field(default_factory=Counter)
+    confirmed: bool = False
+
+    def observe(self, class_name: str, score: float | None, consistent: bool | None) -> None:
+        self.frames += 1
+        self.classes[class_name] += 1
+        if score is not None:
+            self.best_score = max(self.best_score, float(score))
+        if consistent is True:
+            self.agree += 1
+        elif consistent is False:
+            self.disagree += 1
+        if not self.confirmed:
+            self.confirmed = (self.frames >= self.min_frames and self.best_score >= self.confirm_score
+                              and self.agree >= self.disagree)
+
+    @property
+    def class_name(self) -> str:
+        return self.classes.most_common(1)[0][0] if self.classes else ""

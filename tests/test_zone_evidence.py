@@ -1,0 +1,129 @@
+"""Issue 14 stack changes: Neo/Geometric fusion, track-level hazard confirmation, identity across
+confusable classes, the box's ground extent, eval's own reliability gate, the VIP among several vests."""
+from __future__ import annotations
+
+import math
+
+from neo_flight.config import ZonesConfig
+from neo_flight.estimation.fusion import GATE_SIGMA, GEO_SIGMA_LOG, NEO_SIGMA_LOG, fuse_estimate, neo_sigma_log
+from neo_flight.evaluation.self_reliability import SelfReliability
+from neo_flight.pipeline_identity import DOMINANT_RATIO, dominant_vest
+from neo_flight.types import Box, Detection, ObjectEstimate
+from safety.zone_evidence import TrackEvidence, class_family, nearest_lateral
+from safety.zones import HazardZones
+
+BOX = Box(400, 300, 460, 420)
+
+
+def _e(method, d, *, box=BOX, cls="person", score=0.9, truncated=False, consistent=None, x=0.0, span=None, det=None):
+    det = det or Detection(box, cls, score)
+    return ObjectEstimate(det, method, d, 0.0, (x, 0.0, d), span_x=span, truncated=truncated, consistent=consistent)
+
+
+def test_agreeing_estimates_are_fused_between_them_weighted_by_their_errors():
+    det = Detection(BOX, "person", 0.9)
+    f = fuse_estimate([_e("neo", 3.0, det=det), _e("geometric", 3.6, det=det)])
+    assert f.method == "fused" and f.consistent is True
+    assert 3.0 < f.distance < 3.6
+    # Geometric's smaller error weighs more: nearer to 3.6 than the log midpoint
+    assert f.distance > math.sqrt(3.0 * 3.6)
+    assert f.position[2] == f.distance
+
+
+def test_disagreeing_estimates_are_flagged_and_the_nearer_kept():
+    det = Detection(BOX, "bicycle", 0.4)
+    # a ghost box low in the image: Neo reads the ground under it, Geometric places a bicycle far away
+    f = fuse_estimate([_e("neo", 1.0, det=det), _e("geometric", 14.0, det=det)])
+    assert f.consistent is False and f.distance == 1.0
+    limit = math.exp(GATE_SIGMA * math.hypot(NEO_SIGMA_LOG, GEO_SIGMA_LOG))
+    ok = fuse_estimate([_e("neo", 2.0, det=det), _e("geometric", 2.0 * limit * 0.98, det=det)])
+    assert ok.consistent is True
+
+
+def test_truncated_box_geometric_is_only_an_upper_bound():
+    det = Detection(Box(0, 300, 120, 720), "car", 0.9)
+    near = fuse_estimate([_e("neo", 1.2, det=det, truncated=True), _e("geometric", 4.0, det=det, truncated=True)])
+    assert near.method == "neo" and near.distance == 1.2
+    capped = fuse_estimate([_e("neo", 6.0, det=det, truncated=True), _e("geometric", 4.0, det=det, truncated=True)])
+    assert capped.method == "geometric" and capped.distance == 4.0
+
+
+def test_neo_error_grows_beyond_its_trusted_range():
+    assert neo_sigma_log(3.0) == NEO_SIGMA_LOG
+    assert neo_sigma_log(10.0) > neo_sigma_log(6.0) > NEO_SIGMA_LOG
+
+
+def test_evidence_needs_a_confident_detection_and_estimator_agreement():
+    ev = TrackEvidence(confirm_score=0.5, min_frames=2)
+    for _ in range(60):
+        ev.observe("bicycle", 0.45, True)
+    assert not ev.confirmed  # never a confident detection: a persistent low-score ghost
+    ev = TrackEvidence(confirm_score=0.5, min_frames=2)
+    for _ in range(10):
+        ev.observe("person", 0.9, False)
+    assert not ev.confirmed  # Neo and Geometric never agreed
+    ev = TrackEvidence(confirm_score=0.5, min_frames=2)
+    ev.observe("person", 0.9, True)
+    assert not ev.confirmed
+    ev.observe("person", 0.9, None)
+    assert ev.confirmed
+
+
+def test_persistent_ghost_is_never_raised_while_a_real_object_is():
+    zones = HazardZones(ZonesConfig())
+    vip = ObjectEstimate(Detection(Box(450, 200, 510, 500), "person", 0.95, is_vip=True), "neo", 3.0, 0.0,
+                         (0.0, 0.0, 3.0))
+    ghost_det = Detection(Box(600, 560, 650, 600), "bicycle", 0.4)
+    raised = set()
+    for i in range(90):  # 3 s at 30 fps: the ghost sits still 1 m from the VIP
+        t = i / 30.0
+        real_det = Detection(Box(300, 300, 360, 440), "person", 0.9)
+        obs = [_e("fused", 3.8, det=ghost_det, x=0.9, consistent=False),
+               _e("fused", 4.0, det=real_det, x=-0.8, consistent=True)]
+        for tr in zones.update(t, vip, obs).transitions:
+            if tr.kind == "raised":
+                raised.add((tr.hazard.class_name, tr.hazard.level))
+    assert raised == {("person", "imminent")}
+
+
+def test_track_keeps_its_identity_across_class_confusion():
+    zones = HazardZones(ZonesConfig())
+    vip = ObjectEstimate(Detection(Box(450, 200, 510, 500), "person", 0.95, is_vip=True), "neo", 3.0, 0.0,
+                         (0.0, 0.0, 3.0))
+    ids = set()
+    for i in range(30):
+        cls = "motorcycle" if i % 7 in (3, 4) else "bicycle"  # the detector flips class in spells
+        det = Detection(Box(600, 300, 700, 450), cls, 0.9)
+        for h in zones.update(i / 30.0, vip, [_e("fused", 6.0, det=det, x=1.0, consistent=True)]).hazards:
+            ids.add(h.id)
+            assert h.class_name == "bicycle"  # the majority class
+    assert len(ids) == 1
+    assert class_family("bicycle") == class_family("motorcycle") != class_family("car")
+
+
+def test_nearest_lateral_uses_the_box_extent():
+    assert nearest_lateral((-0.5, 0.7), 0.1, 0.0) == 0.0  # the path runs through the object
+    right = nearest_lateral((1.0, 3.0), 2.0, 0.0)
+    assert 1.0 < right < 2.0  # nearer than its centre, not farther than its near edge
+    left = nearest_lateral((-3.0, -1.0), -2.0, 0.0)
+    assert -2.0 < left < -1.0
+    assert nearest_lateral(None, 1.7, 0.0) == 1.7
+
+
+def test_eval_self_gate_rejects_truncated_and_posture_jumps():
+    g = SelfReliability(reference_jump=0.25)
+    W, H = 960, 720
+    stand = Box(400, 100, 480, 300)  # aspect 2.5
+    for i in range(10):
+        assert g.check(i / 30, stand, W, H)
+    assert not g.check(0.4, Box(400, 180, 480, 300), W, H)  # bent: aspect and height jump
+    assert not g.check(0.5, Box(0, 100, 80, 300), W, H)  # cut by the frame edge
+
+
+def test_the_vip_among_several_vests_is_the_dominant_one_before_any_track():
+    v = lambda h: (Detection(Box(0, 0, 40, h), "vip_vest", 0.9), None)  # noqa: E731
+    assert dominant_vest([v(130), v(40), v(27)]) == 0
+    assert dominant_vest([v(40), v(40 * DOMINANT_RATIO)]) == 1
+    assert dominant_vest([v(40), v(40 * DOMINANT_RATIO * 0.95)]) is None
+    assert dominant_vest([v(100), v(60)]) is None  # not clearly the one in front: ambiguous
+    assert dominant_vest([v(100)]) is None
