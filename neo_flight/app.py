@@ -9,15 +9,19 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Sequence
 
+from controllers.envelope import LatencyStats
 from controllers.follow import FollowController
 from controllers.kalman import VipFilter
+from controllers.own_motion import own_speed
 from neo_flight.config import FlightConfig, LinkConfig
-from neo_flight.estimation import choose_per_detection
+from neo_flight.estimation.fusion import fuse_per_detection
 from neo_flight.errors import LinkError, NeoFlightError
 from neo_flight.geometry import camera_intrinsics
+from neo_flight.interrupt import ExitReport, land_before_exit
 from neo_flight.recorder import FlightRecorder
 from neo_flight.types import (
     Clock, Cue, Frame, MonotonicClock, ObjectEstimate, SceneEstimate, Telemetry, VelocityCommand, VipTrack,
@@ -50,6 +54,8 @@ class StepResult:
     cues: list[Cue] = field(default_factory=list)
     telemetry: Telemetry | None = None
     errors: list[str] = field(default_factory=list)
+    #: When the decision was taken and the command sent (the track is predicted to this time).
+    command_t: float | None = None
 
 
 @dataclass
@@ -80,6 +86,7 @@ class FollowMission:
         dry_run: bool = False,
         truth_hook: Callable[[Frame], dict] | None = None,
         frame_saver: Any = None,
+        publisher: Callable[[Frame | None, StepResult, float], None] | None = None,
     ) -> None:
         self.config = config
         self.perception = perception
@@ -94,17 +101,27 @@ class FollowMission:
         self.truth_hook = truth_hook
         #: Saves each camera image beside the log (recorder.save_frames) for `replay --video`.
         self.frame_saver = frame_saver
+        #: Gets (frame, result, step seconds) after every frame (the ground view's feed); must not block.
+        self.publisher = publisher
         intr = camera_intrinsics(config.camera)
         self.filter = VipFilter(config.filter)
-        self.controller = FollowController(config.follow, vfov_rad=intr.vfov_rad, pitch_rad=config.camera.pitch_rad)
+        self.controller = FollowController(config.follow, vfov_rad=intr.vfov_rad, pitch_rad=config.camera.pitch_rad,
+                                           vehicle=config.vehicle)
+        #: Running p95 of capture -> command latency: the stopping envelope's reaction time (controllers/envelope.py).
+        self.latency = LatencyStats()
         self.zones = HazardZones(config.safety.zones)
         self.cue_policy = CuePolicy(config.safety.cues)
-        self.supervisor = Supervisor(config.safety.supervisor, config.follow)
+        self.supervisor = Supervisor(config.safety.supervisor, config.follow, config.perception)
         self.frames = 0
         self.commands_sent = 0
         self.cues_sent = 0
         self.errors: dict[str, int] = {}
         self._stop_requested = False
+        # The Ctrl-C rule (neo_flight/interrupt.py): presses seen, what the exit path did, and what advances time
+        # while an exit waits for LAND to show (the simulator's lockstep pump; None: clock.sleep).
+        self.interrupts = 0
+        self.exit_report: ExitReport | None = None
+        self.exit_pump: Callable[[float], None] | None = None
         self._landing_sent = False
         self._disarm_sent = False
         self._last_takeoff_try = -math.inf
@@ -119,6 +136,22 @@ class FollowMission:
             log.warning("stop requested: %s", reason)
         self._stop_requested = True
 
+    def on_interrupt(self) -> bool:
+        """A Ctrl-C: the first asks for the mission's own landing (False); a later one means land now (True)."""
+        self.interrupts += 1
+        if self.interrupts == 1:
+            log.warning("Ctrl-C: landing the way the mission lands (Ctrl-C again lands at once, where it is)")
+            self.request_stop("Ctrl-C")
+            return False
+        return True
+
+    def land_before_exit(self, reason: str) -> ExitReport:
+        """LAND now unless on the ground, a pilot override or the autopilot's failsafe; never raises."""
+        self.request_stop(reason)
+        self.exit_report = land_before_exit(self, reason, pump=self.exit_pump)
+        log.warning("exit: %s", self.exit_report.describe())
+        return self.exit_report
+
     def _count(self, key: str, exc: BaseException | None = None) -> str:
         self.errors[key] = self.errors.get(key, 0) + 1
         msg = f"{key}: {exc}" if exc is not None else key
@@ -128,11 +161,16 @@ class FollowMission:
     # ------------------------------------------------------------------ one frame
     def step(self, frame: Frame | None) -> StepResult:
         """Run one frame through perception, filter, controller, safety and the link."""
+        wall0 = time.perf_counter()
         t = self.clock.now()
         errs: list[str] = []
         scene = self._perceive(frame, errs)
-        track = self._filter(t, scene, errs)
+        command_t = self.clock.now()  # decisions are taken on the state predicted to this moment
+        if scene is not None:
+            self.latency.add(command_t - scene.t)
         telemetry = self._telemetry(errs)
+        own_speed(self.filter, telemetry)  # the drone's own motion is a known input of the VIP filter
+        track = self._filter(command_t, scene, errs)
         hazards, zone_update = self._zones(t, scene, errs)
         stop = self._stop_requested or self._poll_stop()
         decision = self.supervisor.update(
@@ -143,6 +181,7 @@ class FollowMission:
             identity_ambiguous=bool(scene.identity_ambiguous) if scene is not None else False,
             stop_requested=stop,
             home=self._home or (0.0, 0.0, 0.0),
+            estimate_age=(command_t - self._last_scene.t) if self._last_scene is not None else None,
         )
         self.state = decision.state
         cues: list[Cue] = []
@@ -156,10 +195,15 @@ class FollowMission:
         cues = self._emit_cues(t, cues, errs)
         result = StepResult(
             t, decision.state, decision.reason, decision.action, scene, track, command, guarded,
-            list(hazards), cues, telemetry, errs,
+            list(hazards), cues, telemetry, errs, command_t,
         )
         self.frames += 1
         self._record(frame, result)
+        if self.publisher is not None:
+            try:
+                self.publisher(frame, result, time.perf_counter() - wall0)
+            except Exception as exc:  # the view is a by-product, never a reason to stop flying
+                self._count("publisher", exc)
         return result
 
     def _perceive(self, frame: Frame | None, errs: list[str]) -> SceneEstimate | None:
@@ -181,9 +225,11 @@ class FollowMission:
         return scene
 
     def _filter(self, t: float, scene: SceneEstimate | None, errs: list[str]) -> VipTrack | None:
+        """Fold in the scene's measurements (at its capture time), return the track predicted to t
+        (the command time) with the filter's own model and covariance; the filter state stays put."""
         try:
             if scene is not None and scene.vip_measurements and not scene.identity_ambiguous:
-                return self.filter.update_measurements(scene.t, scene.vip_measurements)
+                self.filter.update_measurements(scene.t, scene.vip_measurements)
             return self.filter.track(t)
         except Exception as exc:
             errs.append(self._count("filter", exc))
@@ -204,7 +250,7 @@ class FollowMission:
             return list(self.zones.current()) if hasattr(self.zones, "current") else [], None
         method = self.config.safety.zones.method
         vip = _pick(scene.vip_estimates, method)
-        obstacles = choose_per_detection(scene.obstacles, method)
+        obstacles = fuse_per_detection(scene.obstacles, method)  # Neo/Geometric fusion (issue 14)
         try:
             update = self.zones.update(t, vip, obstacles)
         except Exception as exc:
@@ -231,11 +277,14 @@ class FollowMission:
                 self._takeoff(t, errs)
             elif action in ("follow", "backoff"):
                 bearing = track.bearing if track is not None else 0.0
+                reaction = self.reaction_s()
                 if track is not None:
-                    command = self.controller.update(track, bearing, telemetry)
+                    command = self.controller.update(track, bearing, telemetry, reaction_s=reaction)
                 else:
                     command = VelocityCommand.zero(t, "no track")
-                guarded = self.supervisor.guard(command, decision.state, track)
+                limit = (self.controller.stop_envelope(track.governing_distance, reaction)
+                         if track is not None and math.isfinite(track.governing_distance) else None)
+                guarded = self.supervisor.guard(command, decision.state, track, forward_limit=limit)
                 self._send(guarded)
             elif action == "hold":
                 command = VelocityCommand.zero(t, f"hold: {decision.reason}")
@@ -255,6 +304,11 @@ class FollowMission:
         except Exception as exc:
             errs.append(self._count("act", exc))
         return command, guarded
+
+    def reaction_s(self) -> float:
+        """Capture -> command latency p95 plus one frame interval (a stop just after a capture is seen a
+        frame later): the reaction time the stopping envelope counts."""
+        return self.latency.value + 1.0 / max(self.config.camera.fps, 1.0)
 
     def _takeoff(self, t: float, errs: list[str]) -> None:
         if t - self._last_takeoff_try < 2.0:
@@ -308,7 +362,8 @@ class FollowMission:
             "type": "frame",
             "t": r.t,
             "frame": frame.index if frame is not None else None,
-            "capture_t": frame.t if frame is not None else None,
+            "capture_t": scene.t if scene is not None else (frame.t if frame is not None else None),
+            "command_t": r.command_t,
             "state": r.state,
             "reason": r.reason,
             "action": r.action,
@@ -327,6 +382,9 @@ class FollowMission:
             }
             rec["timings"] = scene.timings
             rec["latency"] = scene.latency
+            rec["result_t"] = scene.t + scene.latency
+            rec["scene_frame"] = scene.frame_index  # the frame these estimates were captured from
+            rec["reaction_s"] = self.reaction_s()
             rec["identity_ambiguous"] = scene.identity_ambiguous
             rec["recalibrated"] = scene.recalibrated
             rec["neo_coefficients"] = scene.neo_coefficients
@@ -343,12 +401,13 @@ class FollowMission:
     # ------------------------------------------------------------------ real time
     def run(self, frames: Iterable[Frame | None] | None = None, *, max_seconds: float | None = None,
             on_step: Callable[[StepResult], None] | None = None) -> MissionSummary:
-        """Fly until landed, a stop, or `max_seconds`; Ctrl-C or any error lands the drone first."""
+        """Fly until landed, a stop, or `max_seconds`. Ctrl-C follows neo_flight/interrupt.py's rule; any error
+        lands the drone first."""
         start = self.clock.now()
         period = 1.0 / max(self.config.camera.fps, 1.0)
         source = iter(frames) if frames is not None else None
-        try:
-            while True:
+        while True:
+            try:
                 t0 = self.clock.now()
                 if max_seconds is not None and t0 - start > max_seconds:
                     self.request_stop("mission time limit")
@@ -360,14 +419,15 @@ class FollowMission:
                     break
                 if frames is None:
                     self.clock.sleep(max(0.0, period - (self.clock.now() - t0)) if frame is None else 0.0)
-        except KeyboardInterrupt:
-            log.warning("interrupted: landing before exit")
-            self.emergency_land("Ctrl-C")
-            raise
-        except BaseException as exc:
-            log.exception("mission loop failed: landing")
-            self.emergency_land(f"loop failure: {exc}")
-            raise
+            except KeyboardInterrupt:
+                if self.on_interrupt():
+                    self.land_before_exit("second Ctrl-C: landing now")
+                    raise
+            except BaseException as exc:
+                log.exception("mission loop failed: landing")
+                self.land_before_exit(f"loop failure: {exc}")
+                raise
+        self.land_before_exit("the mission ended")  # on the ground this sends nothing; it records the truth
         return self.summary()
 
     def _read_camera(self) -> Frame | None:
@@ -378,19 +438,6 @@ class FollowMission:
         except Exception as exc:
             self._count("camera", exc)
             return None
-
-    def emergency_land(self, reason: str) -> None:
-        """Best effort: zero velocity, land, and wait briefly for touchdown; never raises."""
-        self.request_stop(reason)
-        if self.dry_run:
-            return
-        try:
-            tel = self.link.telemetry()
-            if tel is not None and tel.armed and not tel.pilot_override:
-                self.link.send_velocity(VelocityCommand.zero(self.clock.now(), reason))
-                self.link.land()
-        except Exception as exc:
-            log.error("emergency land failed (%s): the autopilot's own failsafe is the last line", exc)
 
     def summary(self) -> MissionSummary:
         trans = [

@@ -13,6 +13,7 @@ from neo_flight.errors import NeoFlightError
 #: (module under neo_flight.commands) in the order `--help` lists them.
 COMMAND_MODULES = (
     "sim",
+    "campaign",
     "fly",
     "calibrate",
     "eval",
@@ -22,6 +23,7 @@ COMMAND_MODULES = (
     "config_cmd",
     "models",
     "tune_vest",
+    "perceive",
 )
 
 

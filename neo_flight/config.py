@@ -14,21 +14,29 @@ import dataclasses
 import math
 import types as _pytypes
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
 
+from neo_flight.config_checks import check_estimation, check_link, check_supervisor
+from neo_flight.config_fields import F, _rng  # noqa: F401 - re-exported (scenario.py uses F)
+from neo_flight.config_timing import PerceptionConfig, VehicleConfig
 from neo_flight.errors import ConfigError
+from neo_flight.link_url import LinkUrl, parse_link_url
 
 __all__ = [
+    "LinkUrl",
+    "parse_link_url",
     "CameraConfig",
     "ModelsConfig",
     "VestConfig",
     "EstimationConfig",
     "RecalibrationConfig",
     "FilterConfig",
+    "VehicleConfig",
+    "PerceptionConfig",
     "FollowConfig",
     "ZonesConfig",
     "CuesConfig",
@@ -43,19 +51,6 @@ __all__ = [
     "default_config_path",
     "validate_section",
 ]
-
-
-def _rng(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, hi_open: bool = False,
-         choices: tuple | None = None, doc: str = "") -> dict:
-    return {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "choices": choices, "doc": doc}
-
-
-def F(default: Any = dataclasses.MISSING, *, factory: Any = None, **kw: Any) -> Any:
-    """A dataclass field with validation metadata (range, choices)."""
-    meta = _rng(**kw)
-    if factory is not None:
-        return field(default_factory=factory, metadata=meta)
-    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -88,9 +83,23 @@ class ModelsConfig:
     detector_conf: float = F(0.25, lo=0.0, hi=1.0)
     detector_iou: float = F(0.45, lo=0.0, hi=1.0)
     depth: str | None = None
-    depth_kind: str = F("monodepth2", choices=("monodepth2", "midas"))
+    depth_kind: str = F("monodepth2", choices=("monodepth2", "midas", "pydnet"))
     depth_min_m: float = F(0.1, lo=0.0, lo_open=True)
     depth_max_m: float = F(100.0, lo=0.0, lo_open=True)
+    #: pydnet (NHWC disparity) kinds: input width, a multiple of 64; the height follows the frame's aspect;
+    #: None keeps PyDNet's KITTI pixel count 640x192 at the frame's aspect (1280x720 -> 448x256).
+    depth_input_width: int | None = F(None, lo=64)
+    #: Stereo baseline (m) a disparity network learnt from: its own metric scale (0.54 = KITTI).
+    depth_stereo_constant: float = F(0.54, lo=0.0, lo_open=True)
+    #: Run the depth network at most this often (s; 0 = every frame); estimates carry the map's age.
+    depth_interval_s: float = F(0.0, lo=0.0)
+    #: Run the depth network in its own thread on the newest frame, at its own rate.
+    depth_thread: bool = False
+    #: Tiled detection for small obstacles: tile side in frame px (0 = whole frame only).
+    detector_tile_px: int = F(0, lo=0)
+    detector_tile_overlap: float = F(0.25, lo=0.0, hi=0.9)
+    #: The tiles run at most this often (s; 0 = every frame); the whole frame runs every frame.
+    detector_tile_interval_s: float = F(0.0, lo=0.0)
     #: "vest" finds the VIP by their hazard vest's colour; "detector" uses a VIP class of the detector.
     vip_detector: str = F("vest", choices=("vest", "detector"))
     vip_class: str = "vip"
@@ -181,6 +190,9 @@ class FilterConfig:
     nearest_floor_ratio: float = F(0.5, lo=0.0, hi=1.0)
     #: Variance multiplier for measurements flagged unreliable (bent/seated/truncated box).
     unreliable_variance_scale: float = F(4.0, lo=1.0)
+    #: Speed (m/s, 1 sigma) the VIP may have moved at since a stale depth map: a Neo reading on a
+    #: map `age` s old gets variance + (depth_age_sigma_mps * age)^2.
+    depth_age_sigma_mps: float = F(1.0, lo=0.0)
 
 
 @dataclass(frozen=True)
@@ -228,6 +240,8 @@ class ZonesConfig:
     ahead_half_width_m: float = F(0.5, lo=0.0)
     #: Keep the last VIP position this long while the VIP is unseen; then no hazards are measured.
     vip_hold_s: float = F(1.0, lo=0.0)
+    #: A track becomes a hazard only once one of its detections scored this much (safety.zone_evidence).
+    confirm_score: float = F(0.5, lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)
@@ -290,7 +304,7 @@ class LinkConfig:
     autopilot: str = F("auto", choices=("auto", "ardupilot", "px4"))
     system_id: int = F(1, lo=1, hi=255, doc="our (companion) MAVLink system id: same as the vehicle's")
     component_id: int = F(191, lo=1, hi=255, doc="MAV_COMP_ID_ONBOARD_COMPUTER")
-    target_system: int | None = F(None, lo=1, hi=255)
+    target_system: int | str = F(1, lo=1, hi=255, doc="the vehicle's system id, or 'auto': the first vehicle heard")
     heartbeat_timeout_s: float = F(3.0, lo=0.0, lo_open=True)
     command_expiry_s: float = F(0.5, lo=0.0, lo_open=True)
     stream_hz: float = F(10.0, lo=10.0, hi=50.0)
@@ -319,6 +333,8 @@ class FlightConfig:
     vest: VestConfig = F(factory=VestConfig)
     estimation: EstimationConfig = F(factory=EstimationConfig)
     filter: FilterConfig = F(factory=FilterConfig)
+    vehicle: VehicleConfig = F(factory=VehicleConfig)
+    perception: PerceptionConfig = F(factory=PerceptionConfig)
     follow: FollowConfig = F(factory=FollowConfig)
     safety: SafetyConfig = F(factory=SafetyConfig)
     link: LinkConfig = F(factory=LinkConfig)
@@ -510,6 +526,9 @@ _SECTION_VALIDATORS: dict[type, Any] = {
     ModelsConfig: _validate_models,
     VestConfig: _validate_vest,
     FlightConfig: _validate_flight,
+    LinkConfig: check_link,
+    EstimationConfig: check_estimation,
+    SupervisorConfig: check_supervisor,
 }
 
 
@@ -533,11 +552,15 @@ def load_config(path: str | Path | None = None) -> FlightConfig:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
+    except IsADirectoryError as exc:
+        raise ConfigError(f"{p} is a folder; give the path of a flight YAML file", str(p)) from exc
     except OSError as exc:
-        raise ConfigError(f"cannot read config file {p}: {exc.strerror}", str(p)) from exc
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror or exc}", str(p)) from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not a text file (byte {exc.start} is not UTF-8); give a flight YAML file", str(p)) from exc
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, RecursionError, ValueError) as exc:
         raise ConfigError(f"not valid YAML: {exc}", str(p)) from exc
     return config_from_mapping(data, str(p))
 

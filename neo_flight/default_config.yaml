@@ -24,9 +24,16 @@ models:                  # never downloaded: paths to ONNX files you bring (see 
   detector_conf: 0.25
   detector_iou: 0.45
   depth: null            # Monodepth2 or MiDaS-style ONNX; null = Neo disabled
-  depth_kind: monodepth2 # monodepth2 (sigmoid disparity) | midas (relative inverse depth)
+  depth_kind: monodepth2 # monodepth2 (sigmoid disparity) | midas (relative inverse depth) | pydnet (NHWC disparity)
   depth_min_m: 0.1       # Monodepth2's disparity-to-depth range
   depth_max_m: 100.0
+  depth_input_width: null      # pydnet kind: input width (multiple of 64), height from the aspect; null = 640x192 px at the aspect (1280x720 -> 448x256)
+  depth_stereo_constant: 0.54  # pydnet kind: stereo baseline (m) of the training pairs, the net's own scale (KITTI 0.54)
+  depth_interval_s: 0.0        # run the depth net at most this often (0 = every frame); estimates carry the map's age
+  depth_thread: false          # run the depth net in its own thread at its own rate (newest frame)
+  detector_tile_px: 0          # tiled detection for small obstacles: tile side in frame px (0 = off)
+  detector_tile_overlap: 0.25  # overlap of neighbouring tiles (fraction of the tile)
+  detector_tile_interval_s: 0.0  # tiles at most this often (0 = every frame); the whole frame runs every frame
   vip_detector: vest     # vest: colour detector, needs no weights | detector: a VIP class of the detector
   vip_class: vip
   reid: null             # person re-identification ONNX (optional identity check)
@@ -88,6 +95,14 @@ filter:                  # VIP distance Kalman filter (constant velocity)
   initial_rate_variance: 1.0
   nearest_floor_ratio: 0.5     # readings below this share of the filtered distance are not credible for `nearest`
   unreliable_variance_scale: 4.0  # variance multiplier for measurements flagged unreliable (bend/sit/truncation)
+  depth_age_sigma_mps: 1.0     # Neo on a depth map `age` s old: variance + (this * age)^2
+
+vehicle:                 # the airframe's velocity response, for the stopping envelope (controllers/envelope.py)
+  velocity_tau_s: 0.83   # s to 63 % of a velocity step (real ArduCopter SITL, speedup 1: 0.83 s)
+  max_decel_mps2: 1.5    # m/s^2 braking limit (ArduCopter stops 1 -> 0.1 m/s in 1.19 s: 2 x 0.9 / 1.19)
+
+perception:
+  max_latency_s: 0.5     # s: an estimate older than this (capture to command) is not acted on: hold + cue
 
 follow:
   d_min: 2.0             # m; the paper's safety bounds: d_min >= 2, d_max <= 4
@@ -125,6 +140,7 @@ safety:
     method: neo          # which estimator places obstacles
     ahead_half_width_m: 0.5  # within this lateral offset of the VIP's path an obstacle is "ahead"
     vip_hold_s: 1.0      # VIP unseen: keep its last position this long, then no hazards are measured
+    confirm_score: 0.5   # a track becomes a hazard only once a detection of it scored this much
   cues:
     repeat_interval_s: 4.0
     min_gap_s: 1.5
@@ -160,7 +176,7 @@ link:
   autopilot: auto        # auto | ardupilot | px4
   system_id: 1           # our system id (same as the vehicle's; the GCS keeps 255)
   component_id: 191      # MAV_COMP_ID_ONBOARD_COMPUTER: never masks the GCS heartbeat
-  target_system: null    # null = the first autopilot heard
+  target_system: 1       # the vehicle's system id (PX4 SITL instance N: N+1); auto = the first vehicle heard
   heartbeat_timeout_s: 3.0
   command_expiry_s: 0.5  # a velocity command older than this is never re-sent
   stream_hz: 10.0        # setpoint stream rate (>= 10 Hz)

@@ -56,6 +56,10 @@ class NotConnected(LinkError):
     """The link is not connected (call connect() first, or the link was closed)."""
 
 
+class LinkLost(LinkError):
+    """The connection to the vehicle dropped; the link is reconnecting (watch telemetry().link_ok)."""
+
+
 class CameraError(NeoFlightError):
     """A camera source cannot be opened or read."""
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -29,6 +28,12 @@ from neo_flight.errors import EstimationError, InvalidInputError, NeoFlightError
 from neo_flight.estimation import GeometricEstimator, NeoEstimator, Recalibrator, RegressionEstimator, canonical_class
 from neo_flight.geometry import camera_intrinsics
 from neo_flight.perception.vest import VEST_CLASS
+from neo_flight.perception.depth_rate import DepthSchedule
+from neo_flight.perception.from_config import depth_from_config, detector_from_config, reid_from_config
+from neo_flight.perception.resize_cache import frame_scope
+from neo_flight.pipeline_identity import dominant_vest
+from neo_flight.pipeline_regions import VIP_MASK_MARGIN, _grown, unoccluded_part  # noqa: F401 (re-exported)
+from neo_flight.pipeline_worker import PerceptionWorker
 from neo_flight.types import (
     Box,
     CameraIntrinsics,
@@ -71,36 +76,7 @@ class _VipTrack:
     unreliable_since: float | None = None
 
 
-def unoccluded_part(box: Box, occluder: Box, min_fraction: float = 0.3) -> Box | None:
-    """The largest sub-rectangle of `box` outside `occluder` (the VIP, nearer than any obstacle
-    seen past them), or None when that leaves less than `min_fraction` of the box."""
-    ix1, iy1 = max(box.x1, occluder.x1), max(box.y1, occluder.y1)
-    ix2, iy2 = min(box.x2, occluder.x2), min(box.y2, occluder.y2)
-    if ix2 <= ix1 or iy2 <= iy1:
-        return box
-    strips = [
-        (box.x1, box.y1, ix1, box.y2),  # left of the occluder
-        (ix2, box.y1, box.x2, box.y2),  # right
-        (box.x1, box.y1, box.x2, iy1),  # above
-        (box.x1, iy2, box.x2, box.y2),  # below
-    ]
-    best = max(strips, key=lambda r: max(0.0, r[2] - r[0]) * max(0.0, r[3] - r[1]))
-    area = max(0.0, best[2] - best[0]) * max(0.0, best[3] - best[1])
-    if area < min_fraction * box.area:
-        return None
-    return Box(*best)
-
-
-#: The VIP's silhouette reaches past a detector's box by its jitter: mask this much more on each side.
-VIP_MASK_MARGIN = (0.15, 0.05)
-
-
-def _grown(box: Box, margin: tuple[float, float] = VIP_MASK_MARGIN) -> Box:
-    mx, my = margin[0] * box.width, margin[1] * box.height
-    return Box(box.x1 - mx, box.y1 - my, box.x2 + mx, box.y2 + my)
-
-
-class Perception:
+class Perception(PerceptionWorker):
     """The per-frame perception and estimation stage (see module doc)."""
 
     def __init__(self, config: FlightConfig | None = None, *, detector: Any = None, vip_detector: Any = None,
@@ -119,6 +95,8 @@ class Perception:
                 vip_detector = self.detector  # the detector has a VIP class
         self.vip_detector = vip_detector
         self.depth_model = depth_model if depth_model is not None else self._depth_from_config()
+        self.depth_schedule = None if self.depth_model is None else \
+            DepthSchedule(self.depth_model, m.depth_interval_s, threaded=m.depth_thread)
         self.reid = reid if reid is not None else self._reid_from_config()
         self.reid_embedding: np.ndarray | None = None
         self._intrinsics = intrinsics
@@ -128,43 +106,20 @@ class Perception:
         self.calibration = self._load_calibration(calibration)
         self._setup_estimators()
         self._track: _VipTrack | None = None
+        #: Whether a VIP track ever existed (before it, `dominant_vest` picks the VIP among several vests).
+        self._ever_tracked = False
         self._geo_cache: dict[float, GeometricEstimator] = {}
-        # worker state
-        self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)
-        self._pending: Frame | None = None
-        self._latest: SceneEstimate | None = None
-        self._thread: threading.Thread | None = None
-        self._closed = False
-        self.dropped_frames = 0
-        self.worker_errors = 0
+        self._init_worker()
 
     # ------------------------------------------------------------------ construction
     def _detector_from_config(self) -> Any:
-        m = self.config.models
-        if not m.detector:
-            return None
-        from neo_flight.perception.yolo import OnnxYoloDetector
-
-        return OnnxYoloDetector(m.detector, input_size=m.detector_input_size or 640, conf=m.detector_conf,
-                                iou=m.detector_iou, providers=m.providers, threads=m.threads, layout=m.detector_layout)
+        return detector_from_config(self.config.models)
 
     def _depth_from_config(self) -> Any:
-        m = self.config.models
-        if not m.depth:
-            return None
-        from neo_flight.perception.depth import OnnxDepthModel
-
-        return OnnxDepthModel(m.depth, kind=m.depth_kind, min_depth=m.depth_min_m, max_depth=m.depth_max_m,
-                              providers=m.providers, threads=m.threads)
+        return depth_from_config(self.config.models)
 
     def _reid_from_config(self) -> Any:
-        if not self.config.models.reid:
-            return None
-        from neo_flight.perception.reid import OnnxReidEmbedder
-
-        return OnnxReidEmbedder(self.config.models.reid, providers=self.config.models.providers,
-                                threads=self.config.models.threads)
+        return reid_from_config(self.config.models)
 
     def _load_calibration(self, calibration: Any) -> Any:
         if calibration is None and self.config.estimation.calibration_file:
@@ -323,7 +278,10 @@ class Perception:
                                        f"> {_JUMP_COST})")
         elif len(cands) > 1:
             have_cue = track is not None or any(s is not None for s in sims)
-            if not have_cue:
+            dom = None if have_cue or self._ever_tracked else dominant_vest(cands)
+            if dom is not None:
+                best = dom  # issue 14: before the first track, the VIP is the one standing in front
+            elif not have_cue:
                 ambiguous, reason = True, f"{len(cands)} vest candidates and no VIP track or re-ID to choose between them"
             elif costs[order[1]] - costs[best] < _AMBIGUITY_MARGIN:
                 ambiguous, reason = True, (f"{len(cands)} vest candidates fit the VIP track almost equally "
@@ -360,6 +318,7 @@ class Perception:
         track = self._track
         if track is None:
             track = self._track = _VipTrack(vest, person, t)
+            self._ever_tracked = True
         track.vest, track.person, track.t = vest, person, t
         if reliable:
             track.vest_aspects.append(vest.aspect)
@@ -385,7 +344,8 @@ class Perception:
         if crop.shape[0] < 3 or crop.shape[1] < 3:
             return False
         grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY) if crop.ndim == 3 else crop
-        return float(cv2.Laplacian(grey, cv2.CV_64F).var()) < self.config.estimation.blur_threshold
+        _, std = cv2.meanStdDev(cv2.Laplacian(grey, cv2.CV_64F))  # the variance of the Laplacian, in C
+        return float(std[0, 0]) ** 2 < self.config.estimation.blur_threshold
 
     # ------------------------------------------------------------------ estimation
     @staticmethod
@@ -395,7 +355,9 @@ class Perception:
         z = float(distance)
         # Camera frame (x right, y down, z forward); distance is forward depth.
         pos = (z * (u - intr.cx) / intr.fx, z * (v - intr.cy) / intr.fy, z)
-        return ObjectEstimate(det, method, z, intr.bearing(u), pos, extrapolated, score)
+        span = (z * (det.box.x1 - intr.cx) / intr.fx, z * (det.box.x2 - intr.cx) / intr.fx)  # issue 14: extent
+        return ObjectEstimate(det, method, z, intr.bearing(u), pos, extrapolated, score, span_x=span,
+                              truncated=det.box.touches_edge(intr.width, intr.height, margin=2.0))
 
     def _neo_score(self, depth: DepthMap, box: Box) -> float:
         mb = depth.to_map(box).clipped(depth.width, depth.height)
@@ -407,6 +369,10 @@ class Perception:
         """Everything about one frame, synchronously (deterministic for a deterministic input)."""
         if not isinstance(frame, Frame):
             raise InvalidInputError(f"process() takes a Frame, got {type(frame).__name__}")
+        with frame_scope():  # one resize per size, shared by the detectors and the depth network
+            return self._process(frame)
+
+    def _process(self, frame: Frame) -> SceneEstimate:
         timings: dict[str, float] = {}
         rejected: Counter = Counter()
         dets = []
@@ -417,17 +383,32 @@ class Perception:
             vip_dets = self._timed("vip_detector", lambda: self.vip_detector.detect(frame), timings, rejected) or []
         else:
             timings["vip_detector"] = 0.0
-        depth = None
-        if self.depth_model is not None:
-            depth = self._timed("depth", lambda: self.depth_model.infer(frame), timings, rejected)
+        depth, depth_age = self._depth_for(frame, timings, rejected)
+        # the networks' own inference inside those stages (the rest is the pipeline's overhead)
+        inf = (getattr(self.detector, "last_timings", None) or {}).get("inference")
+        if isinstance(inf, float):
+            timings["detector.inference"] = inf
+        if self.depth_schedule is not None and self.depth_schedule.last_run_s > 0:
+            timings["depth.inference"] = float((getattr(self.depth_model, "last_timings", None) or {})
+                                               .get("inference", 0.0))
         t0 = time.perf_counter()
-        scene = self._estimate_scene(frame, list(dets) + list(vip_dets), depth, rejected)
+        scene = self._estimate_scene(frame, list(dets) + list(vip_dets), depth, rejected, depth_age)
         timings["estimation"] = time.perf_counter() - t0
-        return dataclasses.replace(scene, timings=timings, rejected=dict(rejected),
+        return dataclasses.replace(scene, timings=timings, rejected=dict(rejected), depth_age_s=depth_age,
                                    latency=max(0.0, self.clock.now() - frame.t), dropped_frames=self.dropped_frames)
 
+    def _depth_for(self, frame: Frame, timings: dict[str, float], rejected: Counter
+                   ) -> tuple[DepthMap | None, float | None]:
+        """The depth map for this frame (see `DepthSchedule`) and its age, s."""
+        if self.depth_schedule is None:
+            return None, None
+        got = self._timed("depth", lambda: self.depth_schedule.get(frame), timings, rejected)
+        if not got or got[0] is None:
+            return None, None
+        return got[0], max(0.0, float(frame.t) - float(got[1]))
+
     def _estimate_scene(self, frame: Frame, dets: list[Detection], depth: DepthMap | None,
-                        rejected: Counter) -> SceneEstimate:
+                        rejected: Counter, depth_age: float | None = None) -> SceneEstimate:
         est = self.config.estimation
         intr = self.intrinsics_for(frame)
         W, H = intr.width, intr.height
@@ -466,8 +447,8 @@ class Perception:
                         m, s, recalibrated = self.recalibrator.update(frame.t, score, reg_d,
                                                                       reliable=reliable and not blurred)
                         self.neo.set_coefficients(m, s)
-                    vip_estimates.append(self._estimate(vip_det, "neo", self.neo.distance_from_score(score), intr,
-                                                        score=score))
+                    vip_estimates.append(dataclasses.replace(self._estimate(
+                        vip_det, "neo", self.neo.distance_from_score(score), intr, score=score), depth_age_s=depth_age))
                 except (EstimationError, InvalidInputError) as exc:
                     rejected["neo_error"] += 1
                     log.debug("neo: %s", exc)
@@ -480,7 +461,8 @@ class Perception:
                     log.debug("geometric: %s", exc)
             for e in vip_estimates:
                 ok = not blurred and (reliable or e.method == "neo")
-                measurements.append(VipMeasurement(frame.t, e.distance, e.method, e.bearing, None, ok))
+                measurements.append(VipMeasurement(frame.t, e.distance, e.method, e.bearing, None, ok,
+                                                   depth_age_s=(e.depth_age_s or 0.0)))
         obstacles: list[ObjectEstimate] = []
         for i, d in enumerate(persons):
             if i not in withheld:
@@ -496,7 +478,8 @@ class Perception:
                             rejected["neo_occluded_by_vip"] += 1
                             continue
                         score = self._neo_score(depth, region)
-                        obstacles.append(self._estimate(d, "neo", self.neo.distance_from_score(score), intr, score=score))
+                        obstacles.append(dataclasses.replace(self._estimate(
+                            d, "neo", self.neo.distance_from_score(score), intr, score=score), depth_age_s=depth_age))
                     elif method == "geometric":
                         obstacles.append(self._estimate(d, "geometric", geo.distance(d.box, d.class_name), intr))
                 except (EstimationError, InvalidInputError) as exc:
@@ -508,55 +491,3 @@ class Perception:
             identity_reason=reason, blurred=blurred, reference_reliable=reliable, recalibrated=recalibrated,
             neo_coefficients=(self.neo.m, self.neo.s) if self.neo is not None else None,
         )
-
-    # ------------------------------------------------------------------ worker
-    def submit(self, frame: Frame) -> None:
-        """Queue a frame for the worker; a frame still waiting is replaced and counted as dropped."""
-        with self._cond:
-            if self._closed:
-                raise InvalidInputError("Perception is closed: create a new one")
-            if self._pending is not None:
-                self.dropped_frames += 1
-            self._pending = frame
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._work, name="perception", daemon=True)
-                self._thread.start()
-            self._cond.notify()
-
-    def latest(self) -> SceneEstimate | None:
-        """The newest finished estimate (never older than one returned before), or None."""
-        with self._lock:
-            return self._latest
-
-    def _work(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is None and not self._closed:
-                    self._cond.wait()
-                if self._closed:
-                    return
-                frame, self._pending = self._pending, None
-            try:
-                scene = self.process(frame)
-            except Exception:  # the worker must outlive one bad frame
-                self.worker_errors += 1
-                log.exception("perception worker failed on frame %s", getattr(frame, "index", "?"))
-                continue
-            with self._lock:
-                old = self._latest
-                if old is None or (scene.t, scene.frame_index) >= (old.t, old.frame_index):
-                    self._latest = scene
-
-    def close(self) -> None:
-        """Stop the worker (idempotent)."""
-        with self._cond:
-            self._closed = True
-            self._cond.notify_all()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-
-    def __enter__(self) -> "Perception":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

@@ -120,22 +120,28 @@ def read_log(path: str | Path) -> Iterator[dict[str, Any]]:
     """Records of a flight log; a truncated last line (killed process) is skipped with a warning."""
     p = Path(path)
     try:
-        fh = open(p, encoding="utf-8")
+        with open(p, encoding="utf-8") as fh:
+            lines = fh.readlines()
     except OSError as exc:
-        raise InvalidInputError(f"cannot read flight log {p}: {exc.strerror}") from exc
-    with fh:
-        lines = fh.readlines()
+        raise InvalidInputError(f"cannot read flight log {p}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise InvalidInputError(f"flight log {p} is not a text file (byte {exc.start} is not UTF-8); give the "
+                                f"flight.jsonl a run wrote") from exc
     for i, line in enumerate(lines):
         line = line.strip()
         if not line:
             continue
         try:
-            yield json.loads(line)
-        except json.JSONDecodeError as exc:
-            if i == len(lines) - 1:
+            rec = json.loads(line)
+        except (json.JSONDecodeError, RecursionError) as exc:
+            if i == len(lines) - 1 and isinstance(exc, json.JSONDecodeError):
                 log.warning("flight log %s: last record truncated, skipped", p)
                 return
             raise InvalidInputError(f"flight log {p} line {i + 1} is not JSON: {exc}") from exc
+        if not isinstance(rec, dict):
+            raise InvalidInputError(f"flight log {p} line {i + 1}: expected a JSON object (a record), got "
+                                    f"{type(rec).__name__}; is this a NeoFlight flight log?")
+        yield rec
 
 
 # ---------------------------------------------------------------------- recorded camera frames

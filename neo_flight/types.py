@@ -66,8 +66,10 @@ class Box:
     y2: float
 
     def __post_init__(self) -> None:
-        for name in ("x1", "y1", "x2", "y2"):
-            object.__setattr__(self, name, finite_number(f"Box.{name}", getattr(self, name)))
+        x1, y1, x2, y2 = self.x1, self.y1, self.x2, self.y2  # plain finite floats (fast path) stay as they are
+        if not (type(x1) is type(y1) is type(x2) is type(y2) is float and math.isfinite(x1 + y1 + x2 + y2)):
+            for name in ("x1", "y1", "x2", "y2"):
+                object.__setattr__(self, name, finite_number(f"Box.{name}", getattr(self, name)))
         if not (self.x2 > self.x1 and self.y2 > self.y1):
             raise InvalidInputError(
                 f"Box needs x2 > x1 and y2 > y1, got ({self.x1}, {self.y1}, {self.x2}, {self.y2})"
@@ -283,6 +285,14 @@ class ObjectEstimate:
     extrapolated: bool = False
     #: The representative depth score (Neo) when the method used one.
     score: float | None = None
+    #: Age (s) of the depth map the estimate used: frame time minus the map's frame time (Neo).
+    depth_age_s: float | None = None
+    #: Lateral x (m) of the box's left and right edges at this depth: the object's ground extent.
+    span_x: tuple[float, float] | None = None
+    #: The box touches the frame edge (cut off: its height under-states the object's).
+    truncated: bool = False
+    #: Fused estimates: whether Neo and Geometric agreed within their error models (None: one method).
+    consistent: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -296,6 +306,8 @@ class VipMeasurement:
     variance: float | None = None
     #: False when the box looks bent, seated, truncated or blurred (paper §5.6).
     reliable: bool = True
+    #: Age (s) of the depth map behind a Neo reading (0 = computed on this frame).
+    depth_age_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -323,6 +335,8 @@ class SceneEstimate:
     dropped_frames: int = 0
     #: Bad inputs dropped while producing this estimate (reason -> count).
     rejected: Mapping[str, int] = field(default_factory=dict)
+    #: Age (s) of the depth map used for this frame; None when no depth map was used.
+    depth_age_s: float | None = None
 
     def vip_distance(self, source: str) -> float | None:
         for m in self.vip_measurements:
@@ -429,6 +443,10 @@ class Hazard:
     #: Ahead of the VIP along their heading, m (negative = behind).
     ahead: float = 0.0
     in_corridor: bool = True
+    #: The zone track this hazard is (the same number as `id`; logged so a scorer can follow it).
+    track_id: int | None = None
+    #: The detection box (frame pixels x1, y1, x2, y2) that last updated the track; None if unknown.
+    box: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)

@@ -92,7 +92,7 @@ class Annotator:
 
     def note(self, record: Mapping[str, Any]) -> str:
         """Remember the record's cue (also for records without a saved frame); the cue to show now."""
-        t = _num(record.get("t"))
+        t = finite_or_none(record.get("t"))
         text = _record_cue_text(record)
         if text:
             self._cue = (t if t is not None else 0.0, text)
@@ -117,7 +117,8 @@ def _as_bgr(image: np.ndarray) -> np.ndarray:
     return np.array(image, dtype=np.uint8, copy=True)
 
 
-def _num(v: Any) -> float | None:
+def finite_or_none(v: Any) -> float | None:
+    """`v` as a finite float, or None when it is missing, not a number, NaN or infinite."""
     try:
         f = float(v)
     except (TypeError, ValueError):
@@ -126,7 +127,7 @@ def _num(v: Any) -> float | None:
 
 
 def _fmt_m(v: Any, digits: int = 1) -> str:
-    f = _num(v)
+    f = finite_or_none(v)
     return f"{f:.{digits}f} m" if f is not None else "-- m"
 
 
@@ -136,7 +137,7 @@ def _group_boxes(vip: Sequence[Mapping], obstacles: Sequence[Mapping]) -> list[d
     for is_vip_list, ests in ((True, vip), (False, obstacles)):
         for e in ests:
             box = e.get("box")
-            if not isinstance(box, (list, tuple)) or len(box) != 4 or any(_num(v) is None for v in box):
+            if not isinstance(box, (list, tuple)) or len(box) != 4 or any(finite_or_none(v) is None for v in box):
                 continue
             key = (e.get("class"), *(round(float(v), 1) for v in box))
             g = groups.setdefault(key, {"class": e.get("class") or "?", "box": [float(v) for v in box],
@@ -155,20 +156,20 @@ def _match_hazards(groups: list[dict[str, Any]], hazards: Sequence[Mapping]) -> 
     if vip is not None:
         for e in vip["estimates"]:
             p = e.get("position")
-            if isinstance(p, (list, tuple)) and len(p) == 3 and _num(p[0]) is not None and _num(p[2]) is not None:
+            if isinstance(p, (list, tuple)) and len(p) == 3 and finite_or_none(p[0]) is not None and finite_or_none(p[2]) is not None:
                 vip_pos[e.get("method")] = (float(p[0]), float(p[2]))
     out: dict[int, Mapping] = {}
     for hz in sorted(hazards, key=lambda x: 0 if x.get("level") == "imminent" else 1):
         cls = hz.get("class_name")
         cands = [i for i, g in enumerate(groups) if not g["is_vip"] and g["class"] == cls and i not in out]
-        lat, ahead = _num(hz.get("lateral")), _num(hz.get("ahead"))
+        lat, ahead = finite_or_none(hz.get("lateral")), finite_or_none(hz.get("ahead"))
         best, best_d = None, HAZARD_MATCH_M
         if lat is not None and ahead is not None and vip_pos:
             for i in cands:
                 for e in groups[i]["estimates"]:
                     p = e.get("position")
                     ref = vip_pos.get(e.get("method")) or next(iter(vip_pos.values()))
-                    if not isinstance(p, (list, tuple)) or len(p) != 3 or _num(p[0]) is None or _num(p[2]) is None:
+                    if not isinstance(p, (list, tuple)) or len(p) != 3 or finite_or_none(p[0]) is None or finite_or_none(p[2]) is None:
                         continue
                     d = math.hypot(float(p[0]) - ref[0] - lat, float(p[2]) - ref[1] - ahead)
                     if d < best_d:
@@ -191,7 +192,7 @@ def _vip_title(track: Mapping | None, truth: Mapping) -> str:
     s = "VIP"
     if track:
         s += f"  track {_fmt_m(track.get('distance'), 2)} {track.get('status', '')}"
-    true_d = _num(truth.get("vip_distance")) if truth else None
+    true_d = finite_or_none(truth.get("vip_distance")) if truth else None
     if true_d is not None:
         s += f"  (true {true_d:.2f} m)"
     return s
@@ -239,8 +240,8 @@ def _banner(img, text, y, colour, scale, thick) -> None:
 def _cmd_text(label: str, c: Mapping | None) -> str:
     if not c:
         return f"{label}: none"
-    return (f"{label}: vx {_num(c.get('vx')) or 0.0:+.2f}  vy {_num(c.get('vy')) or 0.0:+.2f}  "
-            f"vz {_num(c.get('vz')) or 0.0:+.2f} m/s  yaw {_num(c.get('yaw_rate')) or 0.0:+.2f} rad/s")
+    return (f"{label}: vx {finite_or_none(c.get('vx')) or 0.0:+.2f}  vy {finite_or_none(c.get('vy')) or 0.0:+.2f}  "
+            f"vz {finite_or_none(c.get('vz')) or 0.0:+.2f} m/s  yaw {finite_or_none(c.get('yaw_rate')) or 0.0:+.2f} rad/s")
 
 
 def _hud(img, record, track, truth, hazards, scale, thick) -> None:
@@ -249,7 +250,7 @@ def _hud(img, record, track, truth, hazards, scale, thick) -> None:
     reason = str(record.get("reason") or "")
     colour = STATE_COLOURS.get(state, (255, 255, 255))
     line_h = int(30 * scale / 0.55)
-    t = _num(record.get("t"))
+    t = finite_or_none(record.get("t"))
     _text(img, state.upper(), (8, line_h), colour, scale * 1.25, thick + 1)
     _text(img, (reason[:90] if reason else ""), (8, 2 * line_h + 4), colour, scale, thick)
     info = []
@@ -258,9 +259,9 @@ def _hud(img, record, track, truth, hazards, scale, thick) -> None:
     if record.get("frame") is not None:
         info.append(f"frame {record['frame']}")
     tel = record.get("telemetry") or {}
-    if _num(tel.get("altitude")) is not None:
+    if finite_or_none(tel.get("altitude")) is not None:
         info.append(f"alt {tel['altitude']:.1f} m")
-    if _num(tel.get("battery")) is not None:
+    if finite_or_none(tel.get("battery")) is not None:
         info.append(f"bat {tel['battery']:.0f}%")
     if info:
         s = "  ".join(info)
@@ -284,7 +285,7 @@ def _hud(img, record, track, truth, hazards, scale, thick) -> None:
         _text(img, "Neo recalibrated", (8, 4 * line_h + 8), CUE_COLOUR, scale, thick)
     guarded, asked = record.get("guarded"), record.get("command")
     _text(img, _cmd_text("sent", guarded), (8, h - 10), (255, 255, 255), scale, thick)
-    if asked and guarded and any(_num(asked.get(k)) != _num(guarded.get(k)) for k in ("vx", "vy", "vz", "yaw_rate")):
+    if asked and guarded and any(finite_or_none(asked.get(k)) != finite_or_none(guarded.get(k)) for k in ("vx", "vy", "vz", "yaw_rate")):
         _text(img, _cmd_text("asked", asked), (8, h - 10 - line_h), (170, 170, 170), scale, thick)
 
 
@@ -356,7 +357,7 @@ class VideoWriter:
 
     def __init__(self, path: str | Path, fps: float, size: tuple[int, int], codec: str = "auto") -> None:
         self.path = Path(path)
-        f = _num(fps)
+        f = finite_or_none(fps)
         if f is None or f <= 0:
             raise InvalidInputError(f"video fps must be a positive number, got {fps!r}")
         try:

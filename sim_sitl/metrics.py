@@ -13,7 +13,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from safety.zones import classify
-from sim_sitl.strict_cues import strict_cue_metrics
+from sim_sitl.strict_cues import box_iou, strict_cue_metrics
 from sim_sitl.identity_metrics import identity_metrics
 
 __all__ = ["compute_metrics", "error_stats", "match_estimates"]
@@ -49,20 +49,12 @@ def match_estimates(estimates: Sequence[Mapping[str, Any]], objects: Sequence[Ma
         for obj in objects:
             if obj.get("is_vip") or obj.get("box") is None:
                 continue
-            iou = _iou(est["box"], obj["box"])
+            iou = box_iou(est["box"], obj["box"])
             if iou > best_iou:
                 best, best_iou = obj, iou
         if best is not None:
             pairs.append((est, best))
     return pairs
-
-
-def _iou(a: Sequence[float], b: Sequence[float]) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def _frames(records: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -47,12 +47,13 @@ import numpy as np
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Box, CameraIntrinsics, Frame
 from sim_sitl.world import Body, LightingState, WorldState
+from sim_sitl.render_geometry import BodyGeometry, _body_axes, _corners
+from sim_sitl.render_zbuffer import NEAR as _NEAR, BodyRays, cast_part, part_rects
 
 __all__ = ["DronePose", "GroundTruthObject", "RenderResult", "Renderer", "VEST_BGR", "body_parts"]
 
 #: Fluorescent yellow-green of a hazard vest (BGR); OpenCV HSV hue 36, S 255, V 255.
 VEST_BGR = (0, 255, 204)
-_NEAR = 0.05
 #: A visible-box side moves to the z-buffer's edge only when occlusion moved it by more than this
 #: many depth pixels (below it, the exact projected edge is kept).
 _SHRINK_TOL_PX = 1.5
@@ -204,17 +205,6 @@ def _rotation(pose: DronePose) -> np.ndarray:
     )
 
 
-def _body_axes(body: Body) -> np.ndarray:
-    """Rows: the body's a (heading), b (right) and h (up) axes in world NED."""
-    c, s = math.cos(body.yaw), math.sin(body.yaw)
-    return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, -1.0]])
-
-
-def _corners(part: Sequence[float]) -> np.ndarray:
-    a0, a1, b0, b1, h0, h1 = part[:6]
-    return np.array([[a, b, h] for a in (a0, a1) for b in (b0, b1) for h in (h0, h1)], dtype=float)
-
-
 class Renderer:
     """Renders a `WorldState` through a camera: ground truth always, the BGR frame on demand."""
 
@@ -237,6 +227,13 @@ class Renderer:
         # A fixed foliage/wall texture for the background (camera-fixed: it is far away).
         tex = rng.random((self._half.height // 8 + 1, self._half.width // 8 + 1)).astype(np.float32)
         self._backdrop_tex = cv2.resize(tex, (self._half.width, self._half.height), interpolation=cv2.INTER_LINEAR)
+        self._geometry = BodyGeometry()
+        # normalised x of each depth column and y of each depth row (read-only; the same every frame)
+        Kd = self.depth_intrinsics
+        self._pixel_rays = ((np.arange(self.depth_size[0], dtype=np.float64) + 0.5 - Kd.cx) / Kd.fx,
+                            (np.arange(self.depth_size[1], dtype=np.float64) + 0.5 - Kd.cy) / Kd.fy)
+        for a in self._pixel_rays:
+            a.flags.writeable = False
 
     # ---- rows of the ground / background (depend on the image row only when roll is zero)
     @staticmethod
@@ -264,20 +261,16 @@ class Renderer:
         depth = np.broadcast_to(row_depth.astype(np.float32)[:, None], (Hd, Wd)).copy()
         ids = np.broadcast_to(np.where(row_ground, -1, -2).astype(np.int16)[:, None], (Hd, Wd)).copy()
         vest = np.zeros((Hd, Wd), dtype=bool)
-        xs_all = (np.arange(Wd, dtype=np.float64) + 0.5 - Kd.cx) / Kd.fx
-        ys_all = (np.arange(Hd, dtype=np.float64) + 0.5 - Kd.cy) / Kd.fy
+        xs_all, ys_all = self._pixel_rays
         sx, sy = Kd.width / K.width, Kd.height / K.height
         fwd_h = np.array([math.cos(drone_pose.yaw), math.sin(drone_pose.yaw)])
 
         bodies = world_state.bodies()
         info = []
         for idx, body in enumerate(bodies):
-            axes = _body_axes(body)
-            C = np.array([body.center[0], body.center[1], 0.0])
             parts = body_parts(body)
             # Corners of every part, world -> camera.
-            all_c = np.concatenate([_corners(p) for p in parts])
-            world_c = C + all_c @ axes
+            axes, C, world_c = self._geometry.world_corners(body, parts)
             cam_c = (world_c - P) @ R.T
             full_box, rect = None, None
             if np.any(cam_c[:, 2] > _NEAR):
@@ -291,16 +284,16 @@ class Renderer:
             if full_box is not None and full_box.clipped(K.width, K.height) is not None:
                 o_local = axes @ (P - C)  # camera centre in the body frame
                 M = axes @ R.T  # camera ray (x, y, 1) -> body-frame direction
-                prs = [(part, self._part_rect(part, C, axes, P, R, Kd)) for part in parts]
-                prs = [(part, pr) for part, pr in prs if pr is not None]
+                prs = [(part, pr) for part, pr in zip(parts, part_rects(cam_c, len(parts), Kd)) if pr is not None]
                 if prs:
                     # (r0, r1, c0, c1) covering every part's (c0, c1, r0, r1).
                     rect = (min(pr[2] for _, pr in prs), max(pr[3] for _, pr in prs),
                             min(pr[0] for _, pr in prs), max(pr[1] for _, pr in prs))
                     own = np.zeros((rect[1] - rect[0], rect[3] - rect[2]), dtype=bool)
                     own_vest = np.zeros_like(own) if body.vest is not None else None
+                    rays = BodyRays(M, xs_all, ys_all, rect)
                 for part, (c0, c1, r0, r1) in prs:
-                    dz, vest_hit = self._cast(part, body, o_local, M, xs_all[c0:c1], ys_all[r0:r1])
+                    dz, vest_hit = cast_part(part, body, o_local, rays, rays.window(c0, c1, r0, r1))
                     hit = np.isfinite(dz)
                     if not hit.any():
                         continue
@@ -310,9 +303,10 @@ class Renderer:
                         own_vest[r0 - rect[0]:r1 - rect[0], c0 - rect[2]:c1 - rect[2]] |= vest_hit
                     sub = depth[r0:r1, c0:c1]
                     closer = dz < sub
-                    sub[closer] = dz[closer]
-                    ids[r0:r1, c0:c1][closer] = idx
-                    vest[r0:r1, c0:c1][closer] = vest_hit[closer] if vest_hit is not None else False
+                    # masked copies into the z-buffer (what `a[closer] = b[closer]` does, without the gathers)
+                    np.copyto(sub, dz, where=closer)
+                    np.copyto(ids[r0:r1, c0:c1], np.int16(idx), where=closer)
+                    np.copyto(vest[r0:r1, c0:c1], vest_hit if vest_hit is not None else False, where=closer)
                 if prs:
                     own_px = int(own.sum())
                     own_vest_px = int(own_vest.sum()) if own_vest is not None else 0
@@ -330,62 +324,6 @@ class Renderer:
     def frame(self, t: float, index: int, drone_pose: DronePose, world_state: WorldState, rgb: bool = False) -> Frame:
         """`render` wrapped in the camera `Frame` of the meta contract."""
         return self.render(t, drone_pose, world_state, rgb).to_frame(index)
-
-    # ---- z-buffer pieces
-    @staticmethod
-    def _part_rect(part, C, axes, P, R, Kd: CameraIntrinsics):
-        cam = (C + _corners(part) @ axes - P) @ R.T
-        if not np.any(cam[:, 2] > _NEAR):
-            return None
-        z = np.maximum(cam[:, 2], _NEAR)
-        u = Kd.fx * cam[:, 0] / z + Kd.cx
-        v = Kd.fy * cam[:, 1] / z + Kd.cy
-        c0, c1 = max(0, int(math.floor(u.min()))), min(Kd.width, int(math.ceil(u.max())))
-        r0, r1 = max(0, int(math.floor(v.min()))), min(Kd.height, int(math.ceil(v.max())))
-        if c1 <= c0 or r1 <= r0:
-            return None
-        return c0, c1, r0, r1
-
-    @staticmethod
-    def _cast(part, body: Body, o: np.ndarray, M: np.ndarray, xs: np.ndarray, ys: np.ndarray):
-        """Ray/box slab test over a pixel rectangle: camera z of the hit (inf = miss), and vest hits."""
-        lo = (part[0], part[2], part[4])
-        hi = (part[1], part[3], part[5])
-        tnear = None
-        tfar = None
-        dirs = []
-        tmins = []
-        for k in range(3):
-            d = M[k, 0] * xs[None, :] + (M[k, 1] * ys + M[k, 2])[:, None]
-            d = np.where(np.abs(d) < 1e-12, 1e-12, d)
-            inv = 1.0 / d
-            t1 = (lo[k] - o[k]) * inv
-            t2 = (hi[k] - o[k]) * inv
-            tmin, tmax = np.minimum(t1, t2), np.maximum(t1, t2)
-            tmins.append(tmin)
-            tnear = tmin if tnear is None else np.maximum(tnear, tmin)
-            tfar = tmax if tfar is None else np.minimum(tfar, tmax)
-            dirs.append(d)
-        hit = (tfar >= tnear) & (tnear > _NEAR)
-        ring = part[6]
-        if ring:
-            # A wheel: a ring in the (a, h) plane of the part (tyre and rim, the spokes see-through).
-            ca, ch = 0.5 * (part[0] + part[1]), 0.5 * (part[4] + part[5])
-            r = 0.5 * min(part[1] - part[0], part[5] - part[4])
-            pa = o[0] + tnear * dirs[0] - ca
-            ph = o[2] + tnear * dirs[2] - ch
-            rr = pa * pa + ph * ph
-            # Entering through an end face (seen from ahead / behind) the tyre is a solid strip.
-            end_face = (tmins[0] >= tmins[1]) & (tmins[0] >= tmins[2])
-            ring_ok = (rr <= r * r) & (rr >= (0.65 * r) ** 2)
-            hit &= np.where(end_face, np.abs(ph) <= r, ring_ok)
-        dz = np.where(hit, tnear, np.inf).astype(np.float32)
-        vest_hit = None
-        if part[8] and body.vest is not None:
-            ph = o[2] + tnear * dirs[2]
-            pb = o[1] + tnear * dirs[1]
-            vest_hit = hit & (ph >= body.vest[0]) & (ph <= body.vest[1]) & (np.abs(pb) <= 0.5 * body.vest_width)
-        return dz, vest_hit
 
     def _visible_box(self, full: Box | None, mask: np.ndarray | None, rect, sx: float, sy: float) -> Box | None:
         """The full box clipped to the frame, each side moved in to the z-buffer's visible edge
@@ -415,8 +353,7 @@ class Renderer:
         K = self.intrinsics
         # Distances on the ground plane (horizontal), camera forward direction.
         L, W = body.length, body.width
-        foot = np.array([[a, b] for a in (-L / 2, L / 2) for b in (-W / 2, W / 2)])
-        foot_w = C[:2] + foot @ axes[:2, :2]
+        foot_w, vest_w = self._geometry.footprint_and_vest(body, axes, C)
         rel = foot_w - P[:2]
         distance = float(np.min(rel @ fwd_h))
         pl = axes[:2, :2] @ (P[:2] - C[:2])  # camera in the body's (a, b)
@@ -441,9 +378,8 @@ class Renderer:
             occluded = 1.0 - visible_px / own_px if own_px > 0 else 1.0
         elif full_box is not None and full_box.clipped(K.width, K.height) is not None:
             occluded = 1.0
-        if body.vest is not None:
-            vpart = (-0.5 * L, 0.5 * L, -0.5 * body.vest_width, 0.5 * body.vest_width, body.vest[0], body.vest[1])
-            cam = (C + _corners(vpart) @ axes - P) @ R.T
+        if vest_w is not None:
+            cam = (vest_w - P) @ R.T
             if np.any(cam[:, 2] > _NEAR):
                 z = np.maximum(cam[:, 2], _NEAR)
                 u = K.fx * cam[:, 0] / z + K.cx

@@ -28,11 +28,16 @@ from neo_flight.geometry import camera_intrinsics
 from neo_flight.recorder import FlightRecorder, read_log
 from neo_flight.types import Frame, MonotonicClock, SimClock
 from sim_sitl.dynamics import MulticopterModel
+from sim_sitl.autopilot_clock import AutopilotClock
+from sim_sitl.external_vehicle import ExternalVehicle
 from sim_sitl.metrics import compute_metrics, recalibration_effect
+from sim_sitl.latency import with_latency
 from sim_sitl.render import DronePose, Renderer, RenderResult
 from sim_sitl.scenario import Scenario, load_scenario
 from sim_sitl.sim_calibration import calibrate_in_sim
 from sim_sitl.sim_perception import SimDepthModel, SimDetector
+from sim_sitl.realistic.profile import make_sim_perception
+from sim_sitl.strict_cues import footprint_distance
 from sim_sitl.world import World, WorldState
 
 __all__ = ["RunOptions", "SimRunner", "Progress", "run_scenario"]
@@ -45,6 +50,8 @@ PHYSICS_DT = 0.01
 LAND_GRACE_S = 45.0
 #: Without acquisition for this long the run gives up (the mission is stopped and lands).
 ACQUIRE_GIVE_UP_S = 60.0
+#: How long an external autopilot may take to have a position after connecting (real EKF boot: ~40 s), s.
+EXTERNAL_POSITION_TIMEOUT_S = 180.0
 #: The drone's propeller radius for collision checks, m.
 DRONE_RADIUS_M = 0.15
 #: The camera sits this far above the drone's ground contact point (Tello-like), m: on the
@@ -62,14 +69,24 @@ class RunOptions:
     realtime: bool = False
     vehicle: str = "builtin"  # builtin | tello | external
     link_url: str | None = None
+    #: External vehicle: auto | ardupilot | px4 (None: the config's link.autopilot).
+    autopilot: str | None = None
     perception: str = "sim"  # sim | onnx | vest
+    #: Simulated perception error profile, realistic | ideal (None: the scenario's perception.errors).
+    errors: str | None = None
     duration: float | None = None
+    #: Mean perception latency, s, in lockstep (None: the scenario's perception.latency_s).
+    latency: float | None = None
     video: bool = False
     #: Render the RGB frame even when no consumer needs it (to benchmark the renderer).
     rgb: bool = False
     plots: bool = True
     config: FlightConfig | None = None
     progress: Callable[["Progress"], None] | None = None
+    #: The flight's stop input (`poll()`); the ground view's STOP goes through it.
+    stop_input: Any = None
+    #: Called by the mission after every frame with (frame, result, step seconds): the ground view's feed.
+    publisher: Callable[..., None] | None = None
 
 
 @dataclass
@@ -103,8 +120,9 @@ class SimRunner:
             raise ScenarioError(f"--vehicle must be builtin, tello or external, got {options.vehicle!r}")
         if options.perception not in ("sim", "onnx", "vest"):
             raise ScenarioError(f"--perception must be sim, onnx or vest, got {options.perception!r}")
-        if options.vehicle == "external" and not options.link_url:
-            raise ScenarioError("--vehicle external needs --link URL (e.g. tcp:127.0.0.1:5760)")
+        if options.vehicle == "external" and not (options.link_url or options.config):
+            raise ScenarioError("--vehicle external needs --link URL (e.g. tcp:127.0.0.1:5760) or a --config "
+                                "whose link section names the autopilot")
         if options.vehicle != "builtin" and not options.realtime:
             log.info("vehicle %s runs in real time", options.vehicle)
             self.opts = dataclasses.replace(options, realtime=True)
@@ -117,6 +135,9 @@ class SimRunner:
         self.world: World = self.scenario.world_model(self.seed)
         self.need_rgb = options.perception in ("onnx", "vest") or options.video or options.rgb
         self.clock: Any = MonotonicClock() if self.opts.realtime else SimClock()
+        self.external: ExternalVehicle | None = None
+        if options.vehicle == "external":  # world, frames, timeline and timers on the autopilot's clock
+            self.clock = AutopilotClock(lambda: self.external.link.autopilot_time_s if self.external else None)
         self._faults = _FaultState()
         self._t_script: float | None = None
         self._world_state: WorldState | None = None
@@ -136,8 +157,7 @@ class SimRunner:
     def _perception_parts(self) -> tuple[Any, Any, Any]:
         """(detector, vip_detector, depth_model) for the chosen perception mode."""
         p = self.scenario.perception
-        sim_det = SimDetector(p.detector, seed=self.seed)
-        sim_depth = SimDepthModel(p.depth, seed=self.seed)
+        sim_det, sim_depth = make_sim_perception(p, self.seed, self.opts.errors)  # issue 14: error profile
         if self.opts.perception == "sim":
             return sim_det, sim_det, sim_depth
         from neo_flight.perception.vest import VestDetector
@@ -165,10 +185,12 @@ class SimRunner:
         from drivers.mavlink import MavlinkLink
 
         n0, e0, yaw0 = self.scenario.drone_start()
-        if self.opts.vehicle == "external":
-            self.link = MavlinkLink(self.opts.link_url, clock=self.clock, tlog=str(tlog) if tlog else None)
-            self._origin = None  # anchored at the drone's pose when the mission starts
-            self._start = (n0, e0, yaw0)
+        if self.opts.vehicle == "external":  # sim_sitl/external_vehicle.py: the link section, the anchoring
+            self.external = ExternalVehicle(self.cfg.link, url=self.opts.link_url, autopilot=self.opts.autopilot,
+                                            clock=self.clock, tlog=str(tlog) if tlog else None, start=(n0, e0, yaw0),
+                                            relay=any(f.kind in ("link_blackout", "packet_loss")
+                                                      for f in self.scenario.faults))
+            self.link = self.external.link
             return
         if self.opts.vehicle == "tello":
             from drivers.tello import TelloLink
@@ -199,6 +221,8 @@ class SimRunner:
     def _place_model(self, n0: float, e0: float, yaw0: float) -> None:
         d = self.scenario.drone
         params = dataclasses.replace(self.vehicle.model.params, battery_start_pct=d.battery_pct)
+        if d.velocity_tau_s is not None:
+            params = dataclasses.replace(params, velocity_tau_s=d.velocity_tau_s)
         if d.drain_scale != 1.0:
             params = dataclasses.replace(
                 params,
@@ -215,6 +239,8 @@ class SimRunner:
     def _advance_to(self, t_target: float) -> None:
         if self.opts.realtime:
             wait = t_target - self.clock.now()
+            if self.external is not None and self._t_script is not None and self._scenario_t() <= self.duration:
+                self.external.frame_late(-wait, 1.0 / self.scenario.fps)
             if wait > 0:
                 self.clock.sleep(wait)
             return
@@ -228,15 +254,11 @@ class SimRunner:
         if self.vehicle is not None:
             st = self.vehicle.model.state
             return tuple(st.position), float(st.yaw)  # type: ignore[return-value]
-        tel = self.link.telemetry()
-        if self._origin is None:
-            # anchor the world at the external drone's pose when the mission starts
-            n0, e0, yaw0 = self._start
-            self._origin = (tel.position[0] - n0, tel.position[1] - e0, tel.yaw - yaw0)
-        on, oe, oyaw = self._origin
-        c, s = math.cos(-oyaw), math.sin(-oyaw)
-        dn, de = tel.position[0] - on, tel.position[1] - oe
-        return (c * dn - s * de, s * dn + c * de, tel.position[2]), tel.yaw - oyaw
+        return self.external.pose()
+
+    def _waiting_progress(self, state: str, waited: float) -> None:
+        if self.opts.progress is not None:
+            self.opts.progress(Progress(waited, 0.0, self.duration, state, None, None, 0, state))
 
     # ------------------------------------------------------------------ faults
     def _apply_faults(self, ts: float, frame: Frame) -> Frame:
@@ -249,11 +271,12 @@ class SimRunner:
                 continue
             first = i not in self._faults.applied
             self._faults.applied.add(i)
-            if f.kind == "link_blackout" and first and self.vehicle is not None:
-                self.vehicle.inject_fault("blackout", f.duration_s or 0.0)
+            faulty = self.vehicle if self.vehicle is not None else getattr(self.external, "relay", None)
+            if f.kind == "link_blackout" and first and faulty is not None:
+                faulty.inject_fault("blackout", f.duration_s or 0.0)
                 log.warning("fault: link blackout for %.1f s at scenario t=%.1f", f.duration_s, ts)
-            elif f.kind == "packet_loss" and first and hasattr(self.vehicle, "inject_fault"):
-                self.vehicle.inject_fault("packet_loss", f.duration_s or 0.0, rate=f.rate or 0.0,
+            elif f.kind == "packet_loss" and first and hasattr(faulty, "inject_fault"):
+                faulty.inject_fault("packet_loss", f.duration_s or 0.0, rate=f.rate or 0.0,
                                           direction=f.direction, seed=self.seed + i)
             elif f.kind == "battery_sag" and self.vehicle is not None:
                 dur = f.duration_s or 0.0
@@ -302,11 +325,14 @@ class SimRunner:
                 h_target = None
         objects = []
         vip_xz = _ground_point(gt_vip) if gt_vip is not None else None
+        bodies = {b.object_id: b for b in ws.bodies()}
         for o in render.objects:
             if o.is_vip:
                 continue
             rec = {"id": o.object_id, "class": o.class_name, "box": o.box.as_tuple() if o.box else None,
                    "distance_cam": o.distance, "is_vip": False, "truncated": o.truncated}
+            if o.object_id in bodies:  # issue 14: the strict scorer's true hazard distance
+                rec["footprint_distance_to_vip"] = footprint_distance(vip.position, bodies[o.object_id])
             if vip_xz is not None:
                 ox, oz = _ground_point(o)
                 rec["distance_to_vip"] = math.hypot(ox - vip_xz[0], oz - vip_xz[1])
@@ -320,6 +346,7 @@ class SimRunner:
             "vip_distance": d_range,
             "vip_distance_cam": gt_vip.distance if gt_vip is not None and gt_vip.box is not None else None,
             "vip_visible": bool(gt_vip is not None and gt_vip.box is not None),
+            "vip_box": gt_vip.box.as_tuple() if gt_vip is not None and gt_vip.box is not None else None,
             "h_offset": alt - spec_h,
             "h_target": h_target,
             "h_band": h_band,
@@ -370,13 +397,15 @@ class SimRunner:
             out.mkdir(parents=True, exist_ok=True)
         wall0 = time.perf_counter()
         detector, vip_detector, depth_model = self._perception_parts()
-        calib = calibrate_in_sim(self.scenario.world, self.renderer, SimDetector(self.scenario.perception.detector,
-                                 seed=self.seed + 1000), SimDepthModel(self.scenario.perception.depth, seed=self.seed + 1000),
+        calib = calibrate_in_sim(self.scenario.world, self.renderer,
+                                 *make_sim_perception(self.scenario.perception, self.seed + 1000, self.opts.errors),
                                  estimation=self.cfg.estimation)
         from neo_flight.pipeline import Perception
 
         perception = Perception(self.cfg, detector=detector, vip_detector=vip_detector, depth_model=depth_model,
                                 intrinsics=self.intrinsics, calibration=calib, clock=self.clock)
+        if not self.opts.realtime:  # real time has real delays; lockstep gets simulated ones (sim_sitl/latency.py)
+            perception = with_latency(perception, self.clock, self.scenario.perception, self.seed, self.opts.latency)
         log_path = (out / "flight.jsonl") if out else Path(_tmpdir()) / "flight.jsonl"
         recorder = FlightRecorder(log_path, header={"scenario": self.scenario.name, "seed": self.seed,
                                                     "duration_s": self.duration, "vehicle": self.opts.vehicle,
@@ -391,15 +420,21 @@ class SimRunner:
         video = self._video_writer(out) if self.opts.video else None
         try:
             self.link.connect(timeout=20.0)
+            if self.opts.vehicle == "external":  # before the mission: its timers count from vehicle-ready
+                self.external.wait_for_pose(EXTERNAL_POSITION_TIMEOUT_S, self._waiting_progress)
             self.mission = FollowMission(self.cfg, perception=perception, link=self.link, clock=self.clock,
                                          recorder=recorder, cue_sinks=sinks, lockstep=not self.opts.realtime,
-                                         truth_hook=self._truth)
+                                         truth_hook=self._truth, stop_input=self.opts.stop_input,
+                                         publisher=self.opts.publisher)
+            self.mission.exit_pump = None if self.opts.realtime else (lambda dt: self._advance_to(self.clock.now() + dt))
             self._loop(video)
         finally:
+            if self.mission is not None and self.mission.exit_report is None:
+                self.mission.land_before_exit("the simulator run ended")  # nothing is sent on the ground
             recorder.close()
             if video is not None:
                 video.close()
-            for part in (perception, self.link, self.vehicle):
+            for part in (perception, self.link, self.vehicle, self.external):
                 try:
                     if part is not None:
                         part.close()
@@ -424,6 +459,8 @@ class SimRunner:
 
             write_report(out / "report.md", metrics, plots, self.scenario)
         self.records = records
+        if self.external is not None:
+            self.external.check_kept_up()  # after the outputs are written: they show what went wrong
         return metrics
 
     def _loop(self, video: Any) -> None:
@@ -434,16 +471,13 @@ class SimRunner:
         i = 0
         stop_asked, stop_at = False, 0.0
         landed_since: float | None = None
-        interrupted = False
         while True:
             try:
                 done = self._tick(i, t0, fps, video)
-            except KeyboardInterrupt:
-                if interrupted:
-                    raise  # a second Ctrl-C: give up at once
-                interrupted = True
-                log.warning("Ctrl-C: landing the drone first (Ctrl-C again to abort)")
-                mission.request_stop("Ctrl-C")
+            except KeyboardInterrupt:  # the Ctrl-C rule: neo_flight/interrupt.py
+                if mission.on_interrupt():
+                    mission.land_before_exit("second Ctrl-C: landing now")
+                    raise
                 stop_asked, stop_at = True, self.clock.now()
                 continue
             i += 1
@@ -516,6 +550,7 @@ class SimRunner:
             "mission_errors": dict(self.mission.errors) if self.mission else {},
             "setpoint_rate_min_hz": _min_window_rate(frames),
             **self._recalibration_block(records),
+            **({"autopilot_clock": self.external.clock_report()} if self.external is not None else {}),
         }
 
     def _recalibration_block(self, records: list[dict]) -> dict:

@@ -84,13 +84,17 @@ class DroneStart:
     battery_pct: float = F(100.0, lo=0.0, hi=100.0)
     #: Battery drain multiplier on the vehicle model's own drain.
     drain_scale: float = F(1.0, lo=0.0)
+    #: The simulated vehicle's horizontal velocity time constant, s (VehicleParams.velocity_tau_s);
+    #: null keeps the vehicle model's own. Real ArduCopter SITL: 0.83 s to 63 % of a step.
+    velocity_tau_s: float | None = F(None, lo=0.0, lo_open=True, hi=5.0)
 
 
 @dataclass(frozen=True)
 class Expectation:
-    """What a correct flight of this scenario does (the runner's tests check these)."""
+    """What a correct flight of this scenario does: `sim_sitl.expect.check_expect` checks a run against it."""
 
-    #: "completed" (still following at the end) or "landed" (a failsafe landed and disarmed it).
+    #: "completed" (followed to the end, no failsafe landing) or "landed" (a failsafe landed and disarmed
+    #: it); how these map onto a run's landed_disarmed / ended_in_* is in sim_sitl/expect.py.
     outcome: str = F("completed", choices=("completed", "landed"))
     #: Keyword the failsafe's reason must contain (e.g. "link", "vip_lost", "battery").
     failsafe: str | None = None
@@ -161,10 +165,12 @@ def _read_yaml(path: Path) -> Any:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ScenarioError(f"cannot read scenario file {path}: {exc.strerror}") from exc
+        raise ScenarioError(f"cannot read scenario file {path}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a text file (byte {exc.start} is not UTF-8); give a scenario YAML") from exc
     try:
         return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, RecursionError, ValueError) as exc:
         raise ScenarioError(f"{path}: not valid YAML: {exc}") from exc
 
 
@@ -240,11 +246,19 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str | None = None) ->
     return dataclasses.replace(scn, source=source)
 
 
-def load_scenario(name_or_path: str | Path = "default") -> Scenario:
-    """A shipped scenario by name (`default`, `obstacles`, ...) or a YAML file by path."""
+def load_scenario(name_or_path: str | Path = "default", overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """A shipped scenario by name (`default`, `obstacles`, ...) or a YAML file by path.
+
+    `overrides` (scenario-file keys, e.g. a campaign profile's `{perception: {latency_s: 0.3}}`) is merged
+    over the file like `extends` (mappings merge, lists replace) and validated with it.
+    """
     path = _resolve(name_or_path)
     data = _load_mapping(path)
     data.setdefault("name", path.stem)
+    if overrides:
+        if not isinstance(overrides, Mapping):
+            raise ScenarioError(f"scenario overrides must be a mapping of scenario keys, got {overrides!r}")
+        data = _merge(data, dict(overrides))
     return scenario_from_mapping(data, str(path))
 
 

@@ -52,7 +52,8 @@ def footprint_distance(point: Sequence[float], body: Any) -> float:
     return math.hypot(da, dc)
 
 
-def _iou(a: Sequence[float], b: Sequence[float]) -> float:
+def box_iou(a: Sequence[float], b: Sequence[float]) -> float:
+    """Intersection over union of two (x1, y1, x2, y2) boxes given as sequences (flight-log boxes)."""
     ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
     iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
     inter = ix * iy
@@ -112,7 +113,7 @@ def _matched_cues(frames: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             best, best_iou = None, MIN_IOU
             if box is not None:
                 for o in objects:
-                    iou = _iou(box, o["box"])
+                    iou = box_iou(box, o["box"])
                     if iou >= best_iou:
                         best, best_iou = o, iou
             out.append({"t": float(c.get("t", r["t"])), "level": c["level"], "id": best["id"] if best else None,

@@ -28,6 +28,16 @@ _SERIAL_OFFSET = {0: 0, 1: 2, 2: 3}
 _next_instance = [30 + (os.getpid() % 20)]
 
 
+def wait(pred: Callable[[], Any], timeout: float, period: float = 0.02) -> bool:
+    """Poll `pred` every `period` until it is true or `timeout` (wall seconds) passes; its last value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(period)
+    return pred()
+
+
 def need_arducopter() -> None:
     if not (ARDUCOPTER.is_file() and os.access(ARDUCOPTER, os.X_OK) and COPTER_PARM.is_file()):
         pytest.skip(f"real ArduCopter SITL not found at {ARDUCOPTER} (../shared/sitl is not in a fresh clone)")

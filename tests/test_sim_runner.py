@@ -12,6 +12,7 @@ import json
 import pytest
 
 from neo_flight.recorder import read_log
+from sim_sitl.expect import check_expect
 from sim_sitl.runner import RunOptions, SimRunner, run_scenario
 from sim_sitl.scenario import Fault, list_scenarios, load_scenario
 
@@ -27,16 +28,28 @@ def _fly(scenario, tmp_path, **kw):
     return runner.run(), runner
 
 
+def _expect_met(scenario, m):
+    """The scenario's own `expect` block (sim_sitl/expect.py) holds for this run."""
+    sc = scenario if not isinstance(scenario, str) else load_scenario(scenario)
+    res = check_expect(sc.expect, m)
+    assert res.passed, res.failures
+
+
 def _shifted(name: str, duration: float, faults: list[Fault]):
     return dataclasses.replace(load_scenario(name), duration_s=duration, faults=faults)
 
 
 def test_default_short_flight_meets_the_follow_targets(tmp_path):
-    m, runner = _fly("default", tmp_path, duration=20.0)
+    # at the default perception delay (0.23 s; tests/test_dead_stop.py and the README's delay table have
+    # the rest of the delay grid)
+    # errors ideal: these are the ideal profile's figures (the realistic default's are in
+    # tests/test_acceptance_realistic.py)
+    m, runner = _fly("default", tmp_path, duration=20.0, errors="ideal")
     f = m["follow"]
     assert m["failsafe"]["outcome"] == "landed_disarmed"
+    _expect_met("default", m)
     assert f["time_in_band_frac"] >= 0.95
-    assert f["min_vip_distance_m"] >= 1.8
+    assert f["min_vip_distance_m"] >= 2.0
     assert m["collisions"] == 0
     assert m["vip_distance_error_m"]["filtered"]["median_abs"] <= 0.15
     assert m["setpoint_rate_hz"] >= 10.0 and m["setpoint_rate_min_hz"] >= 10.0
@@ -72,6 +85,7 @@ def test_short_link_blackout_survived_long_one_lands(tmp_path):
     # the first, short blackout is survived: following resumes before the long one
     follows = [i for i, (s, _) in enumerate(states) if s == "follow"]
     assert len(follows) >= 1
+    _expect_met(sc, m)
     _log_is_complete(tmp_path)
 
 
@@ -84,21 +98,25 @@ def test_vip_occlusion_holds_then_lands(tmp_path):
     assert i_hold < i_land
     assert states[i_land][1].startswith("vip_lost"), states
     assert m["failsafe"]["outcome"] == "landed_disarmed"
+    _expect_met(sc, m)
     _log_is_complete(tmp_path)
 
 
 def test_low_battery_lands(tmp_path):
     sc = _shifted("low_battery", 20.0, [Fault(kind="battery_sag", start_s=4.0, drop_pct=25.0, duration_s=1.0)])
-    m, _ = _fly(sc, tmp_path)
+    m, _ = _fly(sc, tmp_path, errors="ideal")  # the expect block's band is the ideal profile's (issue 14 notes)
     land = [e["reason"] for e in m["failsafe"]["events"] if e["state"] == "land"]
     assert land and land[0].startswith("battery_low"), m["failsafe"]["events"]
     assert m["failsafe"]["outcome"] == "landed_disarmed"
+    _expect_met(sc, m)
     _log_is_complete(tmp_path)
 
 
 def test_second_vest_crossing_never_followed(tmp_path):
-    m, runner = _fly("second_vest", tmp_path, duration=20.0)
+    m, runner = _fly("second_vest", tmp_path, duration=20.0, errors="ideal")  # default delay, as above
     assert m["collisions"] == 0
+    _expect_met("second_vest", m)  # never_follow: neither vest person was followed
+    assert m["identity"]["frames_checked"] > 300
     # the drone kept its own VIP: in the band around the true VIP and the track agrees with the truth
     assert m["follow"]["time_in_band_frac"] >= 0.95
     assert m["vip_distance_error_m"]["filtered"]["p95_abs"] <= 0.5
@@ -134,9 +152,9 @@ def test_tlog_of_the_flight_reads_back(tmp_path):
 @pytest.mark.long
 @pytest.mark.parametrize("seed", range(5))
 def test_default_full_length_acceptance(tmp_path, seed):
-    m = run_scenario("default", seed=seed, out_dir=tmp_path, plots=False)
+    m = run_scenario("default", seed=seed, out_dir=tmp_path, plots=False, errors="ideal")  # ideal figures
     assert m["follow"]["time_in_band_frac"] >= 0.95
-    assert m["follow"]["min_vip_distance_m"] >= 1.8
+    assert m["follow"]["min_vip_distance_m"] >= 2.0
     assert m["collisions"] == 0
     assert m["vip_distance_error_m"]["filtered"]["median_abs"] <= 0.15
     assert m["cues"]["recall"] >= 0.95 and m["cues"]["false_alarms_per_min"] <= 1.0
@@ -163,11 +181,18 @@ def test_lighting_change_is_recalibrated_and_neo_improves(tmp_path):
 
 
 @pytest.mark.long
+@pytest.mark.parametrize("errors", ["ideal", "realistic"])
 @pytest.mark.parametrize("name", [n for n in list_scenarios()])
-def test_every_shipped_scenario_flies_and_lands(tmp_path, name):
-    m = run_scenario(name, out_dir=tmp_path, plots=False)
+def test_every_shipped_scenario_flies_and_lands(tmp_path, name, errors):
+    m = run_scenario(name, out_dir=tmp_path, plots=False, errors=errors)
+    # the safety rules hold under both error profiles
     assert m["failsafe"]["outcome"] == "landed_disarmed"
     assert m["collisions"] == 0
+    assert m["follow"]["min_vip_distance_m"] >= 2.0
+    if errors == "ideal":
+        # The file's own expect block, full length. Under the realistic profile the stack does not meet the
+        # band targets yet (issue 14, open): tests/test_acceptance_realistic.py holds that gap as a strict xfail.
+        _expect_met(name, m)
 
 
 def test_sim_command_line_writes_every_output(tmp_path):
@@ -215,7 +240,7 @@ def test_external_vehicle_mode_flies_a_standalone_autopilot_over_tcp(tmp_path):
         veh.close()
     assert m["failsafe"]["outcome"] == "landed_disarmed"
     assert any(e["state"] == "follow" for e in m["failsafe"]["events"])
-    assert m["follow"]["min_vip_distance_m"] >= 1.8
+    assert m["follow"]["min_vip_distance_m"] >= 2.0
     assert m["setpoint_rate_hz"] >= 10.0
 
 

@@ -15,7 +15,7 @@ import pytest
 from drivers.mavlink import MavlinkLink, mavlink
 from neo_flight.errors import LinkTimeout
 from neo_flight.types import VelocityCommand
-from sitl_rig import ArduCopterSitl, Gcs, need_arducopter
+from sitl_rig import ArduCopterSitl, Gcs, need_arducopter, wait
 
 SPEEDUP = 5.0
 KEY = hashlib.sha256(b"neoflight test key").digest()
@@ -31,15 +31,6 @@ def _is_signed(msg) -> bool:
     """MAVLink 2 incompat flag 0x01: the frame carries a signature."""
     buf = msg.get_msgbuf()
     return buf[0] == 0xFD and bool(buf[2] & 0x01)
-
-
-def wait(pred, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def _ack(gcs: Gcs, timeout: float):

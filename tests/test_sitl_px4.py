@@ -12,16 +12,11 @@ import pytest
 
 from drivers.mavlink import MavlinkLink
 from neo_flight.types import VelocityCommand
-from sitl_rig import Px4Sitl, need_px4
+from sitl_rig import Px4Sitl, need_px4, wait as _wait
 
 
 def wait(pred, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return pred()
+    return _wait(pred, timeout, period=0.05)
 
 
 @pytest.fixture(scope="module")

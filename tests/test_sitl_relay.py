@@ -7,15 +7,7 @@ import time
 from drivers.mavlink import MavlinkLink, mavlink
 from sim_sitl.mavlink_vehicle import MavlinkVehicle
 from sim_sitl.relay import LinkRelay, split_frames
-
-
-def wait(pred, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
+from sitl_rig import wait
 
 
 def test_split_frames_keeps_whole_messages_and_garbage_apart():

@@ -16,14 +16,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("dataset", nargs="?", help="dataset folder holding labels.jsonl (see neo_flight/evaluation/dataset.py)")
     p.add_argument("--methods", nargs="+", metavar="METHOD",
                    help="methods to run (default: all): regression geometric geometric_star neo neo_rc "
-                        "depth_fixed_scale normalizations")
+                        "neo_rc_oracle depth_fixed_scale normalizations")
     p.add_argument("--out", default="eval_out", help="output folder (default: eval_out)")
     p.add_argument("--kitti", metavar="DIR", help="also evaluate a KITTI object-benchmark folder (image_2, label_2, calib, velodyne)")
     p.add_argument("--detector", metavar="FILE", help="ONNX detector for KITTI boxes besides the label boxes")
     p.add_argument("--detector-layout", default="auto", help="detector output layout: auto, yolov8, yolox, fastestdet")
+    p.add_argument("--detector-conf", type=float, default=0.25, help="detector score threshold (default 0.25)")
+    p.add_argument("--detector-tile-px", type=int, default=0, metavar="PX",
+                   help="also run the detector on overlapping tiles of this side (frame px; 0 = whole frame only)")
+    p.add_argument("--depth", metavar="FILE", help="ONNX depth network for KITTI: depth_raw and Neo (with --kitti)")
+    p.add_argument("--depth-kind", default="pydnet", help="depth network kind: pydnet (default), monodepth2, midas")
+    p.add_argument("--depth-input-width", type=int, default=None, metavar="PX",
+                   help="pydnet kind: input width, a multiple of 64 (default 640; the height follows the frame)")
+    p.add_argument("--stereo-constant", type=float, default=0.54,
+                   help="pydnet kind: stereo baseline (m) of the training pairs, the net's own scale (KITTI 0.54)")
+    p.add_argument("--max-distance", type=float, default=30.0, help="KITTI objects up to this label z, m (default 30)")
     p.add_argument("--calibration-scene", default="AM_Simple", help="scene the calibration subset is drawn from")
     p.add_argument("--normalization", default="lt", help="Neo's normalisation strategy (default lt)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--force", action="store_true",
+                   help="replace a non-empty --out folder that holds no finished eval (a finished one is replaced)")
     p.set_defaults(func=run)
 
 
@@ -49,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.dataset and not args.kitti:
         raise InvalidInputError("give a DATASET folder, --kitti DIR, or both")
+    from neo_flight.run_dir import mark_finished, prepare_out_dir
+
+    prepare_out_dir(args.out, "eval", force=args.force)
     results = kitti = None
     if args.dataset:
         from neo_flight.evaluation.dataset import read_dataset
@@ -62,18 +77,37 @@ def run(args: argparse.Namespace) -> int:
         c = results.calibration
         print(f"calibrated on {len(c.frame_indices)} frames (VIP {c.vip_id}, {args.calibration_scene}); "
               f"Neo pair {c.neo_pair}, {len(results.records)} estimates")
+    kev = None
     if args.kitti:
-        from neo_flight.evaluation.kitti import evaluate_kitti
-
-        detector = None
-        if args.detector:
-            from neo_flight.perception import yolo
-
-            detector = yolo.OnnxYoloDetector(args.detector, layout=args.detector_layout)
-        kitti = evaluate_kitti(args.kitti, detector=detector, progress=_Bar("kitti"))
-        print(f"kitti {args.kitti}: {len(kitti)} object results")
-    rep = write_report(args.out, results, kitti, figures=not args.no_figures)
+        kev = _kitti(args)
+        kitti = kev.results
+        print(f"kitti {args.kitti}: {len(kitti)} object results ({len(kev.frames)} frames, label z <= "
+              f"{args.max_distance:g} m)")
+    elif args.depth:
+        raise InvalidInputError("--depth evaluates KITTI frames: give --kitti DIR as well")
+    rep = write_report(args.out, results, kitti, figures=not args.no_figures, kitti_eval=kev)
     for n in rep.notes:
         print(f"note: {n}")
+    mark_finished(args.out, "eval")
     print(f"wrote {', '.join(str(p) for p in rep.files)} and {len(rep.figures)} figures")
     return 0
+
+
+def _kitti(args: argparse.Namespace):
+    from neo_flight.evaluation.kitti_eval import evaluate_kitti_neo
+
+    detector = depth = None
+    if args.detector:
+        from neo_flight.perception import yolo
+        from neo_flight.perception.tiling import TiledDetector
+
+        detector = yolo.OnnxYoloDetector(args.detector, layout=args.detector_layout, conf=args.detector_conf)
+        if args.detector_tile_px:
+            detector = TiledDetector(detector, tile_px=args.detector_tile_px)
+    if args.depth:
+        from neo_flight.perception.depth import OnnxDepthModel
+
+        depth = OnnxDepthModel(args.depth, kind=args.depth_kind, input_width=args.depth_input_width,
+                               stereo_constant=args.stereo_constant)
+    return evaluate_kitti_neo(args.kitti, detector=detector, depth_model=depth, max_distance=args.max_distance,
+                              normalization=args.normalization, progress=_Bar("kitti"))

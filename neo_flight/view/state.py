@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from neo_flight.video import finite_or_none as _num
+
 __all__ = ["HistoryPoint", "history_point", "build_state", "landing_confirmed", "percentile", "EMPTY_STATE"]
 
 #: Track statuses in which the VIP has a position worth drawing.
@@ -28,14 +30,6 @@ class HistoryPoint:
     vip: tuple[float, float] | None
     #: Setpoints sent so far (a counter), for the setpoint rate; None when unknown.
     setpoints: float | None = None
-
-
-def _num(v: Any) -> float | None:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
 
 
 def _get(obj: Any, key: str) -> Any:

@@ -91,11 +91,13 @@ def _alive(pid: int) -> bool:
 
 
 def _fly(task: RunTask, out: Path) -> tuple[dict, dict | None]:
+    from sim_sitl.gc_tuning import steady_gc
     from sim_sitl.runner import RunOptions, SimRunner
 
     scenario = scenario_with_profile(task.key.source, task.profile, task.duration_s)
     runner = SimRunner(RunOptions(scenario=scenario, seed=task.key.seed, out_dir=out, plots=False))
-    metrics = runner.run()
+    with steady_gc():  # sim_sitl/gc_tuning.py: fewer, cheaper collections; the same results
+        metrics = runner.run()
     metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))  # as written (NaN -> null)
     return metrics, _check_expect(scenario, metrics)
 

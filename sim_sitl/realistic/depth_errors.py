@@ -87,7 +87,10 @@ class RealisticDepthModel:
         self._phase = float(rng.uniform(0, 2 * math.pi))
         rows = (np.arange(h, dtype=np.float32) + 0.5) / h
         low = 1.0 / (1.0 + np.exp(-(rows - 0.75) / 0.02))
-        self._low = (low[:, None] * np.float32(LOW_GAIN * self.fit["low_bias"])).astype(np.float32)
+        low_col = (low[:, None] * np.float32(LOW_GAIN * self.fit["low_bias"])).astype(np.float32)
+        # stored at full size: adding a (h, w) array is twice as fast as broadcasting a (h, 1) column
+        self._low = np.ascontiguousarray(np.broadcast_to(low_col, (h, w)))
+        self._floor = np.full((h, w), 1e-3, dtype=np.float32)  # np.maximum against an array: faster than a scalar
 
     def log_error(self, t: float) -> np.ndarray:
         """The additive log-depth error field at time t (advances the frame-to-frame part)."""
@@ -106,7 +109,10 @@ class RealisticDepthModel:
     def distort(self, depth: np.ndarray, t: float) -> np.ndarray:
         """True depth (m) -> the depth the network 'sees' before the disparity conversion."""
         b = np.float32(self.fit["compress_b"])
-        logd = np.log(np.maximum(depth, np.float32(1e-3)) / np.float32(PIVOT_M))
+        floor = self._floor if self._floor.shape == depth.shape else np.float32(1e-3)
+        logd = np.maximum(depth, floor)
+        logd /= np.float32(PIVOT_M)
+        np.log(logd, out=logd)
         logd *= b
         logd += self.log_error(t)
         out = np.exp(logd, out=logd)
