@@ -318,3 +318,21 @@ def recalibration_effect(records: Iterable[Mapping[str, Any]], t_change: float, 
     for k, v in errs.items():
         out[k] = {name: error_stats(x) for name, x in v.items()}
     return out
+
+
+def min_setpoint_rate(frames: list[dict], window_s: float = 1.0) -> float | None:
+    """Lowest setpoint rate over any 1 s window while the mission commanded motion."""
+    active = [r for r in frames if r.get("state") in ("follow", "hold") and (r.get("truth") or {}).get("setpoints") is not None]
+    if len(active) < 2 or active[-1]["t"] - active[0]["t"] < window_s:
+        return None
+    lo = math.inf
+    j = 0
+    for i, r in enumerate(active):
+        while active[j]["t"] < r["t"] - window_s:
+            j += 1
+        if r["t"] - active[0]["t"] < window_s:
+            continue
+        span = r["t"] - active[j]["t"]
+        if span >= 0.9 * window_s:
+            lo = min(lo, (r["truth"]["setpoints"] - active[j]["truth"]["setpoints"]) / span)
+    return None if lo is math.inf else lo

@@ -30,14 +30,14 @@ from neo_flight.types import Frame, MonotonicClock, SimClock
 from sim_sitl.dynamics import MulticopterModel
 from sim_sitl.autopilot_clock import AutopilotClock
 from sim_sitl.external_vehicle import ExternalVehicle
-from sim_sitl.metrics import compute_metrics, recalibration_effect
+from sim_sitl.metrics import compute_metrics
 from sim_sitl.latency import with_latency
 from sim_sitl.render import DronePose, Renderer, RenderResult
 from sim_sitl.scenario import Scenario, load_scenario
 from sim_sitl.sim_calibration import calibrate_in_sim
-from sim_sitl.sim_perception import SimDepthModel, SimDetector
+from sim_sitl.sim_perception import SimDetector
 from sim_sitl.realistic.profile import make_sim_perception
-from sim_sitl.strict_cues import footprint_distance
+from sim_sitl.run_truth import TruthRecorder
 from sim_sitl.world import World, WorldState
 
 __all__ = ["RunOptions", "SimRunner", "Progress", "run_scenario"]
@@ -52,8 +52,6 @@ LAND_GRACE_S = 45.0
 ACQUIRE_GIVE_UP_S = 60.0
 #: How long an external autopilot may take to have a position after connecting (real EKF boot: ~40 s), s.
 EXTERNAL_POSITION_TIMEOUT_S = 180.0
-#: The drone's propeller radius for collision checks, m.
-DRONE_RADIUS_M = 0.15
 #: The camera sits this far above the drone's ground contact point (Tello-like), m: on the
 #: ground it still looks across the ground plane, not along it.
 CAMERA_MOUNT_M = 0.08
@@ -109,7 +107,7 @@ class _FaultState:
     frozen: Frame | None = None
 
 
-class SimRunner:
+class SimRunner(TruthRecorder):
     """Runs one scenario end to end and returns its metrics."""
 
     def __init__(self, options: RunOptions) -> None:
@@ -303,89 +301,6 @@ class SimRunner:
             frame = dataclasses.replace(frame, meta={**frame.meta, "hidden": frozenset(hidden)})
         return frame
 
-    # ------------------------------------------------------------------ truth for the log
-    def _truth(self, frame: Frame) -> dict:
-        render: RenderResult | None = frame.meta.get("truth") if frame.meta else None
-        ws = self._world_state
-        if render is None or ws is None:
-            return {}
-        pos, yaw = self._drone_pose()
-        vip = ws.vip
-        alt = -pos[2]
-        gt_vip = render.vip()
-        d_range = math.hypot(vip.position[0] - pos[0], vip.position[1] - pos[1]) - 0.5 * vip.body.length
-        mission = self.mission
-        spec_h = self.scenario.world.vip.height_m
-        h_target = h_band = None
-        if mission is not None:
-            try:
-                h_target = mission.controller.target_offset(d_range)
-                h_band = list(mission.controller.band(d_range))
-            except Exception:  # an empty band very close: no target to compare against
-                h_target = None
-        objects = []
-        vip_xz = _ground_point(gt_vip) if gt_vip is not None else None
-        bodies = {b.object_id: b for b in ws.bodies()}
-        for o in render.objects:
-            if o.is_vip:
-                continue
-            rec = {"id": o.object_id, "class": o.class_name, "box": o.box.as_tuple() if o.box else None,
-                   "distance_cam": o.distance, "is_vip": False, "truncated": o.truncated}
-            if o.object_id in bodies:  # issue 14: the strict scorer's true hazard distance
-                rec["footprint_distance_to_vip"] = footprint_distance(vip.position, bodies[o.object_id])
-            if vip_xz is not None:
-                ox, oz = _ground_point(o)
-                rec["distance_to_vip"] = math.hypot(ox - vip_xz[0], oz - vip_xz[1])
-                rec["ahead"] = oz - vip_xz[1]
-                rec["lateral"] = ox - vip_xz[0]
-            else:
-                rec["distance_to_vip"] = math.inf
-                rec["ahead"] = -1.0
-            objects.append(rec)
-        truth = {
-            "vip_distance": d_range,
-            "vip_distance_cam": gt_vip.distance if gt_vip is not None and gt_vip.box is not None else None,
-            "vip_visible": bool(gt_vip is not None and gt_vip.box is not None),
-            "vip_box": gt_vip.box.as_tuple() if gt_vip is not None and gt_vip.box is not None else None,
-            "h_offset": alt - spec_h,
-            "h_target": h_target,
-            "h_band": h_band,
-            "drone": [pos[0], pos[1], pos[2], yaw],
-            "vip": [vip.position[0], vip.position[1]],
-            "airborne": alt > 0.2,
-            "objects": objects,
-            "setpoints": self._setpoints_received(),
-            "collision": self._collision(pos, ws),
-            "scene": render.scene,
-            "scenario_t": self._scenario_t(),
-        }
-        if frame.index == 0 or frame.index % 300 == 0:
-            truth["world_objects"] = [{"id": o.object_id, "class": o.body.class_name,
-                                       "position": [o.position[0], o.position[1]]} for o in ws.obstacles]
-        return truth
-
-    def _setpoints_received(self) -> int | None:
-        """Velocity setpoints the vehicle has received (MAVLink targets or Tello rc commands)."""
-        stats = getattr(self.vehicle, "stats", None)
-        if isinstance(stats, dict):
-            return stats.get("rc")
-        if stats is None:  # an external autopilot: count what the link sent
-            return getattr(getattr(self.link, "stats", None), "setpoints_sent", None)
-        return getattr(stats, "setpoints", None)
-
-    @staticmethod
-    def _collision(pos: tuple[float, float, float], ws: WorldState) -> bool:
-        alt = -pos[2]
-        for b in ws.bodies():
-            if alt > b.height + DRONE_RADIUS_M:
-                continue
-            c, s = math.cos(b.yaw), math.sin(b.yaw)
-            dn, de = pos[0] - b.center[0], pos[1] - b.center[1]
-            along, across = c * dn + s * de, -s * dn + c * de
-            if abs(along) <= 0.5 * b.length + DRONE_RADIUS_M and abs(across) <= 0.5 * b.width + DRONE_RADIUS_M:
-                return True
-        return False
-
     def _scenario_t(self) -> float:
         return 0.0 if self._t_script is None else max(0.0, self.clock.now() - self._t_script)
 
@@ -537,30 +452,6 @@ class SimRunner:
         except Exception:  # noqa: BLE001
             return False
 
-    def _extra(self, records: list[dict]) -> dict:
-        frames = [r for r in records if r.get("type") == "frame"]
-        recal = sum(1 for r in frames if r.get("recalibrated"))
-        t_follow = next((r["t"] for r in frames if r.get("state") == "follow"), None)
-        return {
-            "recalibrations": recal,
-            "frames": len(frames),
-            "acquired_at_s": t_follow,
-            "vehicle": self.opts.vehicle,
-            "perception": self.opts.perception,
-            "mission_errors": dict(self.mission.errors) if self.mission else {},
-            "setpoint_rate_min_hz": _min_window_rate(frames),
-            **self._recalibration_block(records),
-            **({"autopilot_clock": self.external.clock_report()} if self.external is not None else {}),
-        }
-
-    def _recalibration_block(self, records: list[dict]) -> dict:
-        """Neo before/after its refit, for scenarios whose lighting changes."""
-        changes = [k for k in self.scenario.world.lighting if k.t_s > 0]
-        if not changes:
-            return {}
-        first = min(changes, key=lambda k: k.t_s)
-        return {"recalibration": recalibration_effect(records, first.t_s, first.t_s + first.transition_s)}
-
     def _video_writer(self, out: Path | None) -> Any:
         if out is None:
             raise ScenarioError("--video needs --out DIR")
@@ -578,32 +469,6 @@ class _NoVest:
 
     def detect(self, frame: Frame):
         return [d for d in self.inner.detect(frame) if not d.is_vip]
-
-
-def _ground_point(o: Any) -> tuple[float, float]:
-    """(x right, z forward) of an object's nearest surface on the ground, camera frame (as the
-    estimators place it: along the box-centre bearing at the nearest-surface distance)."""
-    if abs(o.bearing) < 1.2:
-        return (o.distance * math.tan(o.bearing), o.distance)
-    return (o.position_cam[0], o.distance)  # far off-axis or behind: the body centre's lateral offset
-
-
-def _min_window_rate(frames: list[dict], window_s: float = 1.0) -> float | None:
-    """Lowest setpoint rate over any 1 s window while the mission commanded motion."""
-    active = [r for r in frames if r.get("state") in ("follow", "hold") and (r.get("truth") or {}).get("setpoints") is not None]
-    if len(active) < 2 or active[-1]["t"] - active[0]["t"] < window_s:
-        return None
-    lo = math.inf
-    j = 0
-    for i, r in enumerate(active):
-        while active[j]["t"] < r["t"] - window_s:
-            j += 1
-        if r["t"] - active[0]["t"] < window_s:
-            continue
-        span = r["t"] - active[j]["t"]
-        if span >= 0.9 * window_s:
-            lo = min(lo, (r["truth"]["setpoints"] - active[j]["truth"]["setpoints"]) / span)
-    return None if lo is math.inf else lo
 
 
 def _json_default(o: Any) -> Any:

@@ -7,7 +7,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 #: Leaf modules of neo_flight that every package may import (they import nothing of ours but each other).
 LEAF = {"neo_flight.types", "neo_flight.errors", "neo_flight.config", "neo_flight.geometry",
-        "neo_flight.config_fields", "neo_flight.config_timing",  # these two: parts of config
+        "neo_flight.config_fields", "neo_flight.config_timing", "neo_flight.config_loading",  # parts of config
         "neo_flight.config_checks", "neo_flight.link_url"}  # config's checks and its link-URL parser (issue 16)
 ALLOWED_THIRD_PARTY = {
     "controllers": {"numpy", "filterpy"},
