@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import yaml
 
 from neo_flight.config_checks import check_estimation, check_link, check_supervisor
-from neo_flight.config_fields import F, _rng  # noqa: F401 - re-exported (scenario.py uses F)
+from neo_flight.config_fields import F  # noqa: F401 - re-exported (scenario.py uses F)
 from neo_flight.config_loading import SECTION_VALIDATORS, _build  # noqa: F401 - _build re-exported (scenario.py)
 from neo_flight.config_timing import PerceptionConfig, VehicleConfig
 from neo_flight.errors import ConfigError
