@@ -7,7 +7,7 @@ import pytest
 
 from neo_flight.benchmarks.estimation import lt_full_sort, make_scene
 from neo_flight.cli import main
-from neo_flight.commands import bench
+from neo_flight.app.commands import bench
 from neo_flight.estimation import normalize_score
 
 

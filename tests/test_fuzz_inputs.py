@@ -23,7 +23,7 @@ from drivers.tello import TelloLink
 from drivers.tello_state import format_state, parse_state, state_problems
 from neo_flight.calibration_file import calibration_from_mapping, calibration_to_mapping, read_calibration
 from neo_flight.cli import main
-from neo_flight.commands.calibrate import calibrate
+from neo_flight.app.commands.calibrate import calibrate
 from neo_flight.config import FlightConfig, config_from_mapping, config_to_mapping, load_config
 from neo_flight.errors import CalibrationError, ConfigError, InvalidInputError, ScenarioError
 from neo_flight.recorder import read_log

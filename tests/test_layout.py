@@ -71,11 +71,10 @@ def test_leaf_modules_import_no_other_package_of_ours():
 
 
 def test_nothing_outside_wiring_imports_sim_sitl():
-    wiring = {"neo_flight/app.py", "neo_flight/cli.py"}
     for package in ("neo_flight", "drivers", "controllers", "safety"):
         for f in _files(package):
             rel = str(f.relative_to(ROOT))
-            if rel in wiring or rel.startswith("neo_flight/commands/"):
+            if rel.startswith("neo_flight/app/"):
                 continue
             for name in _imports(f):
                 assert not name.startswith("sim_sitl"), f"{rel} imports {name}"
@@ -99,7 +98,7 @@ def test_only_the_composition_root_wires_the_view():
     for package in ("neo_flight", "drivers", "controllers", "safety", "sim_sitl"):
         for f in _files(package):
             rel = str(f.relative_to(ROOT))
-            if rel.startswith(("neo_flight/view/", "neo_flight/commands/")) or rel == "neo_flight/cli.py":
+            if rel.startswith(("neo_flight/view/", "neo_flight/app/")):
                 continue
             for name in _imports(f):
                 assert not name.startswith("neo_flight.view"), f"{rel} imports {name}"

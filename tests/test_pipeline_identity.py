@@ -24,7 +24,7 @@ VEST_BGR = (0, 255, 204)  # fluorescent yellow-green, inside VestConfig's yellow
 
 
 def accepted_by_app(scene) -> bool:
-    """The app's rule (neo_flight/app.py `_filter`): measurements reach the VIP filter only when
+    """The app's rule (neo_flight/app/mission.py `_filter`): measurements reach the VIP filter only when
     the scene has some and its identity is not ambiguous."""
     return bool(scene.vip_measurements) and not scene.identity_ambiguous
 

@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from neo_flight.commands.sitl_compare import format_table, measure
+from neo_flight.app.commands.sitl_compare import format_table, measure
 from sim_sitl.mavlink_vehicle import MavlinkVehicle
 from sim_sitl.vehicle_tuning import ARDUCOPTER_LAND_DISARM_S, ARDUCOPTER_SITL_PARAMS
 from sitl_rig import ArduCopterSitl, need_arducopter

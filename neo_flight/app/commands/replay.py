@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--codec", choices=("auto", "h264", "mp4v"), default="auto",
                    help="video codec: h264 needs PyAV (neo-flight[video]); auto picks it when installed")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    from neo_flight.commands.view_support import add_view_argument
+    from neo_flight.app.commands.view_support import add_view_argument
 
     add_view_argument(p, "play the log through the ground view page (time slider; STOP disabled) on "
                          "[HOST:]PORT (default 127.0.0.1:8765) until Ctrl-C")
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         note = f" ({skipped} records had no recorded frame)" if skipped else ""
         print(f"video written: {path} ({n} frames, {codec}){note}")
     if getattr(args, "view", None) is not None:
-        from neo_flight.commands.view_support import serve_replay
+        from neo_flight.app.commands.view_support import serve_replay
 
         return serve_replay(records, log_path, Path(args.frames) if args.frames else None, args.view)
     return 0

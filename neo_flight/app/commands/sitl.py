@@ -84,7 +84,7 @@ def _airframe(name: str) -> dict:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    from neo_flight.commands.sitl_compare import format_table, measure, to_json
+    from neo_flight.app.commands.sitl_compare import format_table, measure, to_json
 
     print(f"measuring {args.url} (fresh boot expected; takes about a minute of the autopilot's time)",
           file=sys.stderr)

@@ -20,7 +20,7 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from neo_flight.commands.cli_args import add_force
+    from neo_flight.app.commands.cli_args import add_force
 
     p = sub.add_parser("perceive", help="run perception alone over a video, camera or image folder (no flight)",
                        description="Run the real perception pipeline over SOURCE and write per-frame estimates "

@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from neo_flight.commands.cli_args import interrupted_line, positive_seconds
+from neo_flight.app.commands.cli_args import interrupted_line, positive_seconds
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="connect and run perception, print the commands it would send, never arm")
     p.add_argument("--out", default=None, help="folder for the flight log (default: recorder.out_dir/<time>)")
     p.add_argument("--max-seconds", type=positive_seconds, default=None, help="land after this long")
-    from neo_flight.commands.view_support import add_view_argument
+    from neo_flight.app.commands.view_support import add_view_argument
 
     add_view_argument(p)
     p.set_defaults(func=run)
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     view = None
     try:
         if args.view is not None:  # the page's STOP goes through `stop`, like the key and UDP stop
-            from neo_flight.commands.view_support import link_setpoints, start_live_view
+            from neo_flight.app.commands.view_support import link_setpoints, start_live_view
 
             view = start_live_view(args.view, cfg, stop, setpoint_count=link_setpoints(mission))
             mission.publisher = view[0]
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         print()
         if view is not None:
-            from neo_flight.commands.view_support import close_view
+            from neo_flight.app.commands.view_support import close_view
 
             close_view(view[1], view[0])
         for part in (stop, perception, camera, recorder):

@@ -161,7 +161,7 @@ def calibrate(path: Path, *, vest_height: float = 0.63, method: str = "lt", perc
 
 def run(args: argparse.Namespace) -> int:
     from neo_flight.calibration_file import format_calibration, read_calibration, write_calibration
-    from neo_flight.commands.out_file import prepare_out_file
+    from neo_flight.app.commands.out_file import prepare_out_file
 
     if args.show:
         print(format_calibration(read_calibration(args.show)))

@@ -7,8 +7,8 @@ import sys
 import time
 from pathlib import Path
 
-from neo_flight.commands.cli_args import add_force, interrupted_line, positive_seconds
-from neo_flight.commands.view_support import add_view_argument
+from neo_flight.app.commands.cli_args import add_force, interrupted_line, positive_seconds
+from neo_flight.app.commands.view_support import add_view_argument
 
 
 def _latency_seconds(text: str) -> float:
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
                       plots=not args.no_plots, config=cfg, progress=bar)
     print(f"neo-flight sim: scenario {scenario.name}, seed {seed}, vehicle {args.vehicle}, "
           f"perception {args.perception}, {'real time' if args.realtime else 'lockstep'} (Ctrl-C lands and stops)")
-    from neo_flight.commands.view_support import SimView
+    from neo_flight.app.commands.view_support import SimView
 
     view = SimView(args.view, opts) if args.view is not None else None
     runner = SimRunner(opts)
