@@ -7,6 +7,16 @@ given a zero setpoint, needs S_stop(v) to stop. So the speed v allowed at distan
 
     v * L + S_stop(v) + margin <= d - d_min.                                            (1)
 
+Uplink blackout: while nothing we send reaches the autopilot it flies our last setpoint until its own
+timeout T_hold runs out (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T; the link sets it at connect and the
+firmware confirms it, drivers/mavlink_params.py), and only then stops. The worst case is the VIP stopping
+just as the uplink goes dark, so the drone flies on at v for L + T_hold before its stop begins:
+
+    v * (L + T_hold) + S_stop(v) + margin <= d - d_min.                                 (1')
+
+(1') is (1) with L + T_hold in place of L, so every formula below holds with that sum as the latency;
+`blackout_hold_s` gives T_hold and the mission adds it to the reaction time (one more term, no rule eased).
+
 S_stop from the vehicle model: the autopilot's horizontal velocity loop is a first-order lag of time
 constant tau whose deceleration is limited to a (vehicle.velocity_tau_s, vehicle.max_decel_mps2).
 After a zero setpoint from speed v:  dv/dt = -min(v / tau, a).
@@ -21,6 +31,11 @@ After a zero setpoint from speed v:  dv/dt = -min(v / tau, a).
   (continuous at v = a tau, where both give a tau^2). The lag already contains its own slowdown, so no
   braking term is added on top of it.
 
+  References: the first-order lag's step response v(t) = v e^(-t/tau) and its time constant (63 % of a
+  step after tau), K. J. Astrom and R. M. Murray, "Feedback Systems", Princeton University Press 2008,
+  chapter 5 (linear systems, step response); constant deceleration a from v to u covers (v^2 - u^2) / (2 a)
+  (kinematics); tau and a are the real ArduCopter SITL's measured response (neo_flight/config_timing.py).
+
 Solving (1) with (2) for the largest v (S_stop is increasing, so the bound is unique), with
 R = d - d_min - margin:
 
@@ -32,7 +47,8 @@ from __future__ import annotations
 import math
 from collections import deque
 
-__all__ = ["stop_distance", "envelope_speed", "required_room", "LatencyStats", "ENVELOPE_MARGIN_M"]
+__all__ = ["stop_distance", "envelope_speed", "required_room", "blackout_hold_s", "LatencyStats",
+           "ENVELOPE_MARGIN_M"]
 
 #: Distance kept in hand on top of (1): setpoint transport, the autopilot's own loop period, noise.
 ENVELOPE_MARGIN_M = 0.15
@@ -65,6 +81,15 @@ def envelope_speed(room_m: float, latency_s: float, tau_s: float, max_decel: flo
         return v
     disc = lat * lat + (2.0 * r - max_decel * tau_s * tau_s) / max_decel
     return max(0.0, max_decel * (-lat + math.sqrt(max(0.0, disc))))
+
+
+def blackout_hold_s(link: object, configured_s: float | None) -> float:
+    """T_hold of (1'): the firmware's hold on our last setpoint as the link's autopilot confirmed it
+    (`setpoint_hold_s`), else the configured `link.guided_timeout_s` (0 when neither is known)."""
+    for v in (getattr(link, "setpoint_hold_s", None), configured_s):
+        if isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0:
+            return float(v)
+    return 0.0
 
 
 class LatencyStats:

@@ -25,13 +25,12 @@ Hard rules, applied after the control law so no gain setting can break them:
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 
 from controllers.envelope import envelope_speed, required_room
-from neo_flight.config import FollowConfig, VehicleConfig, validate_section
+from neo_flight.config import FlightConfig, FollowConfig, VehicleConfig, validate_section
 from neo_flight.errors import ConfigError
-from neo_flight.geometry import follow_line, follow_line_problems, offset_band
+from neo_flight.geometry import camera_vfov_rad, follow_line, follow_line_problems, offset_band
 from neo_flight.types import CameraIntrinsics, Telemetry, VelocityCommand, VipTrack
 
 __all__ = ["offset_band", "FollowController", "target_offset"]
@@ -74,23 +73,6 @@ def target_offset(d: float, follow: FollowConfig, vfov_rad: float, pitch_rad: fl
     return min(max(h, lo), hi)
 
 
-def _range_problems(cfg: FollowConfig) -> list[str]:
-    """Field range violations of a section built in code (YAML loading checks these already)."""
-    out = []
-    for f in dataclasses.fields(cfg):
-        meta, v = f.metadata, getattr(cfg, f.name)
-        if not meta or not isinstance(v, (int, float)) or isinstance(v, bool):
-            continue
-        lo, hi = meta.get("lo"), meta.get("hi")
-        if not math.isfinite(v):
-            out.append(f"follow.{f.name}: got {v!r}, expected a finite number")
-        elif lo is not None and (v < lo or (meta.get("lo_open") and v == lo)):
-            out.append(f"follow.{f.name}: got {v!r}, expected {'>' if meta.get('lo_open') else '>='} {lo}")
-        elif hi is not None and (v > hi or (meta.get("hi_open") and v == hi)):
-            out.append(f"follow.{f.name}: got {v!r}, expected {'<' if meta.get('hi_open') else '<='} {hi}")
-    return out
-
-
 def _clamp(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
@@ -126,13 +108,19 @@ class FollowController:
             raise ConfigError(f"FollowController: pitch_rad must lie in [-pi/2, pi/2], got {pitch_rad}")
         self.vfov_rad = float(vfov_rad)
         self.pitch_rad = float(pitch_rad)
-        problems = _range_problems(self.config) + validate_section(self.config)
+        problems = validate_section(self.config, "follow") + validate_section(self.vehicle, "vehicle")
         if not problems:
             problems += follow_line_problems(self.config, self.vfov_rad, self.pitch_rad)
         if problems:
-            raise ConfigError(problems, "follow")
+            raise ConfigError(problems, "FollowController")
         self.h_near, self.h_far = follow_line(self.config, self.vfov_rad, self.pitch_rad)
         self.reset()
+
+    @classmethod
+    def from_config(cls, cfg: FlightConfig) -> "FollowController":
+        """The controller of a flight: its `follow` and `vehicle` sections and the camera's vertical FoV and pitch."""
+        return cls(cfg.follow, vfov_rad=camera_vfov_rad(cfg.camera), pitch_rad=cfg.camera.pitch_rad,
+                   vehicle=cfg.vehicle)
 
     def reset(self) -> None:
         """Forget the integrator, slew history, retreat budget and coasting timer."""
@@ -182,18 +170,9 @@ class FollowController:
         if dt > 0.0:
             self._last_dt = dt
 
-        if track.status == "lost" or not math.isfinite(track.distance):
-            self._coasting_since = None
-            return self._emit(VelocityCommand.zero(t, reason="lost: hold"), hard_stop=True)
-
-        if track.status == "coasting":
-            if self._coasting_since is None:
-                self._coasting_since = t
-            if t - self._coasting_since > c.coast_grace_s:
-                self._integral = 0.0
-                return self._emit(VelocityCommand.zero(t, reason="coasting: hold"), hard_stop=True)
-        else:
-            self._coasting_since = None
+        held = self._status_hold(track, t)
+        if held is not None:
+            return held
 
         d = float(track.distance)
         gov = float(track.governing_distance)
@@ -208,44 +187,15 @@ class FollowController:
         step = c.max_accel * dt
 
         if gov < c.d_min or band_empty:
-            self._integral = 0.0
-            why = (f"FoV band empty at {gov:.2f} m" if band_empty
-                   else f"nearest {gov:.2f} m < d_min {c.d_min:.2f} m")
-            remaining = c.backoff_max_m - self._retreat_m
-            if remaining <= 1e-9:
-                vx = 0.0
-                reason = f"backoff limit: retreated {self._retreat_m:.2f} m, hold ({why})"
-            else:
-                speed = c.backoff_speed
-                if self._last_dt > 0.0:
-                    # Do not let the next interval overrun the retreat budget.
-                    speed = min(speed, remaining / self._last_dt)
-                vx = _slew(-speed, min(self._last.vx, 0.0), step)
-                if self._last_dt > 0.0:
-                    # the retreat bound is a hard rule: it beats the slew limit
-                    vx = max(vx, -remaining / self._last_dt)
-                reason = f"backoff: {why}"
-            vz = 0.0 if band_empty else self._vz(gov, telemetry, step)
-            vx = _clamp(vx, -c.backoff_speed, 0.0)
-            return self._emit(VelocityCommand(vx, 0.0, vz, yaw, t=t, reason=reason))
+            return self._backoff(t, gov, band_empty, yaw, step, telemetry)
 
         # Forward PID on (d - d_target): derivative on measurement is the filter's rate.
-        d_hold = min(d, gov + NEAREST_TRUST_M)
-        rate = track.rate
-        if d_hold < d:
-            # The sources disagree: the fused rate may be the box sources drifting (a VIP bending),
-            # not the VIP walking away, so it must not pull the drone forward.
-            rate = min(rate, 0.0)
+        d_hold, rate = self._held_distance(d, gov, track.rate)
         v_drone = self._forward_speed(telemetry)
         v_vip = rate + v_drone
         err = d_hold - self.target_distance(v_vip, reaction_s)
         raw = c.kp * err + c.ki * self._integral + c.kd * rate + c.feed_forward * v_vip
-        envelope = min(math.sqrt(2.0 * c.max_accel * max(0.0, gov - c.d_min - ENVELOPE_MARGIN_M)),
-                       self.stop_envelope(gov, reaction_s))
-        hi_vx = min(c.max_speed, envelope)
-        lo_vx = -c.backoff_speed
-        if d_hold >= c.d_target - REVERSE_DEADBAND_M and v_vip > APPROACH_SPEED_MPS:
-            lo_vx = 0.0
+        lo_vx, hi_vx, envelope = self._speed_limits(d_hold, gov, v_vip, reaction_s)
         # The acceleration limit shapes the speed the VEHICLE should have (v_des); the command adds a
         # lag compensation on the measured speed so a slow velocity loop still follows v_des.
         vdes = _clamp(_slew(raw, self._vdes, step), lo_vx, hi_vx)
@@ -261,6 +211,69 @@ class FollowController:
         out = self._emit(VelocityCommand(vx, 0.0, vz, yaw, t=t, reason=reason))
         self._vdes = vdes
         return out
+
+    @staticmethod
+    def _held_distance(d: float, gov: float, rate: float) -> tuple[float, float]:
+        """(distance the hold follows, its rate): the nearest source when it reads well below the fused d."""
+        d_hold = min(d, gov + NEAREST_TRUST_M)
+        if d_hold < d:
+            # The sources disagree: the fused rate may be the box sources drifting (a VIP bending),
+            # not the VIP walking away, so it must not pull the drone forward.
+            rate = min(rate, 0.0)
+        return d_hold, rate
+
+    def _speed_limits(self, d_hold: float, gov: float, v_vip: float, reaction_s: float) -> tuple[float, float, float]:
+        """(lowest, highest forward speed, braking envelope) while following: the envelopes of the module
+        docstring cap the forward speed; the reverse deadband forbids backing on noise."""
+        c = self.config
+        envelope = min(math.sqrt(2.0 * c.max_accel * max(0.0, gov - c.d_min - ENVELOPE_MARGIN_M)),
+                       self.stop_envelope(gov, reaction_s))
+        hi_vx = min(c.max_speed, envelope)
+        lo_vx = -c.backoff_speed
+        if d_hold >= c.d_target - REVERSE_DEADBAND_M and v_vip > APPROACH_SPEED_MPS:
+            lo_vx = 0.0
+        return lo_vx, hi_vx, envelope
+
+    def _status_hold(self, track: VipTrack, t: float) -> VelocityCommand | None:
+        """The hold command of a lost track, or of one coasting beyond coast_grace_s; None: fly on."""
+        if track.status == "lost" or not math.isfinite(track.distance):
+            self._coasting_since = None
+            return self._emit(VelocityCommand.zero(t, reason="lost: hold"), hard_stop=True)
+        if track.status == "coasting":
+            if self._coasting_since is None:
+                self._coasting_since = t
+            if t - self._coasting_since > self.config.coast_grace_s:
+                self._integral = 0.0
+                return self._emit(VelocityCommand.zero(t, reason="coasting: hold"), hard_stop=True)
+        else:
+            self._coasting_since = None
+        return None
+
+    def _backoff(self, t: float, gov: float, band_empty: bool, yaw: float, step: float,
+                 telemetry: Telemetry | None) -> VelocityCommand:
+        """Governing distance below d_min, or no admissible height: retreat at <= backoff_speed until
+        backoff_max_m of retreat is used up, then hold (never a forward component)."""
+        c = self.config
+        self._integral = 0.0
+        why = (f"FoV band empty at {gov:.2f} m" if band_empty
+               else f"nearest {gov:.2f} m < d_min {c.d_min:.2f} m")
+        remaining = c.backoff_max_m - self._retreat_m
+        if remaining <= 1e-9:
+            vx = 0.0
+            reason = f"backoff limit: retreated {self._retreat_m:.2f} m, hold ({why})"
+        else:
+            speed = c.backoff_speed
+            if self._last_dt > 0.0:
+                # Do not let the next interval overrun the retreat budget.
+                speed = min(speed, remaining / self._last_dt)
+            vx = _slew(-speed, min(self._last.vx, 0.0), step)
+            if self._last_dt > 0.0:
+                # the retreat bound is a hard rule: it beats the slew limit
+                vx = max(vx, -remaining / self._last_dt)
+            reason = f"backoff: {why}"
+        vz = 0.0 if band_empty else self._vz(gov, telemetry, step)
+        vx = _clamp(vx, -c.backoff_speed, 0.0)
+        return self._emit(VelocityCommand(vx, 0.0, vz, yaw, t=t, reason=reason))
 
     # ------------------------------------------------------------------ envelope
 

@@ -19,20 +19,27 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import Counter
+from collections import Counter, deque
 from typing import Iterable, Mapping
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from controllers.own_motion import OwnMotion
-from neo_flight.config import FilterConfig
+from neo_flight.config import FilterConfig, checked_section
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import VIP_SOURCES, VipMeasurement, VipTrack
 
-__all__ = ["VipFilter", "REJECT_REASONS", "process_noise"]
+__all__ = ["VipFilter", "REJECT_REASONS", "process_noise", "NEAREST_SMOOTH_S"]
 
 log = logging.getLogger(__name__)
+
+#: `nearest` averages each source's readings of the last this many seconds (each moved to the query time),
+#: not its latest reading alone: the minimum over sources of single noisy readings is biased near by about
+#: one noise sigma (a -0.12 m median and -0.44 m p5 under the realistic profile at 3-4 m), and that bias,
+#: not the VIP, then holds the drone back. A source that reads near for longer than this window reads near
+#: in full; a single near reading still pulls its source's value down by its share of the window.
+NEAREST_SMOOTH_S = 0.2
 
 #: Why a measurement can be rejected (the second half of each `rejected` key).
 REJECT_REASONS = (
@@ -52,6 +59,17 @@ _H = np.array([[1.0, 0.0]])
 def process_noise(dt: float, accel_psd: float) -> np.ndarray:
     """Discretised continuous white-acceleration noise for (d, d_dot) over dt.
 
+    Continuous white noise acceleration model: d_ddot = w(t), w white with power spectral density
+    q = `accel_psd` (m^2/s^3). With the transition F(t) = [[1, t], [0, 1]] and noise gain G = [0, 1]^T,
+
+        Q(dt) = integral_0^dt F(t) G q G^T F(t)^T dt = q * [[dt^3 / 3, dt^2 / 2],
+                                                             [dt^2 / 2, dt      ]]
+
+    so the distance's variance grows as q dt^3 / 3 and the rate's as q dt. Reference: Y. Bar-Shalom,
+    X. R. Li, T. Kirubarajan, "Estimation with Applications to Tracking and Navigation", Wiley 2001,
+    section 6.2.2 (continuous white noise acceleration model); R. Labbe, "Kalman and Bayesian Filters in
+    Python", chapter 7 (filterpy's Q_continuous_white_noise).
+
     Same matrix as filterpy.common.Q_continuous_white_noise(2, dt, accel_psd), written out
     because that helper builds it through block_diag, which costs more than the update itself.
     """
@@ -62,9 +80,10 @@ def process_noise(dt: float, accel_psd: float) -> np.ndarray:
 class VipFilter:
     """Kalman filter of the drone-to-VIP distance with per-source noise and gating.
 
-    `nearest` (see `track`) is the smallest credible recent reading among the sources: the
-    latest reading of each source within `nearest_window_s`, moved to the query time with the
-    filter's rate, that is not below `nearest_floor_ratio` x the filtered distance. Readings the
+    `nearest` (see `track`) is the smallest credible recent reading among the sources: for each
+    source whose latest reading is within `nearest_window_s`, the mean of its readings over the
+    `NEAREST_SMOOTH_S` before that latest one, each moved to the query time with the filter's
+    rate and not below `nearest_floor_ratio` x the filtered distance. Readings the
     gate rejected still count there when they are closer than the filter, because a bent or
     seated VIP makes the box sources (and so the fused value) read too far while Neo reads
     near; only implausibly small readings (below the floor) are ignored. Readings passed with
@@ -72,7 +91,7 @@ class VipFilter:
     """
 
     def __init__(self, config: FilterConfig | None = None) -> None:
-        self.config = config or FilterConfig()
+        self.config = checked_section(config or FilterConfig(), "filter")
         self._variances = {
             "regression": self.config.variance_regression,
             "neo": self.config.variance_neo,
@@ -96,8 +115,8 @@ class VipFilter:
         self._last_accept_t: float | None = None
         self._last_t_by_source: dict[str, float] = {}
         self._consecutive_rejects: dict[str, int] = {}
-        #: source -> (t, distance) of its latest credible-candidate reading (for `nearest`).
-        self._recent: dict[str, tuple[float, float]] = {}
+        #: source -> its recent credible-candidate readings (t, distance), oldest first (for `nearest`).
+        self._recent: dict[str, deque[tuple[float, float]]] = {}
         self._bearing = 0.0
 
     def clear_counters(self) -> None:
@@ -159,33 +178,10 @@ class VipFilter:
         `rejected[f"{source}:{reason}"]` and dropped. Unknown sources raise InvalidInputError
         (a wiring mistake, not a flight condition).
         """
-        if source not in self._variances:
-            raise InvalidInputError(f"unknown VIP measurement source {source!r}; expected one of {VIP_SOURCES}")
-        try:
-            t = float(t)
-            z = float(distance)
-        except (TypeError, ValueError):
-            return self._reject(source, "non_finite")
-        if not math.isfinite(t):
-            return self._reject(source, "bad_time")
-        if not math.isfinite(z):
-            return self._reject(source, "non_finite")
-        if z <= 0.0:
-            return self._reject(source, "negative")
-        if variance is None:
-            r = self._variances[source]
-        else:
-            try:
-                r = float(variance)
-            except (TypeError, ValueError):
-                return self._reject(source, "bad_variance")
-            if not (math.isfinite(r) and r > 0.0):
-                return self._reject(source, "bad_variance")
-        if self._t is not None and t < self._t:
-            return self._reject(source, "out_of_order")
-        last = self._last_t_by_source.get(source)
-        if last is not None and t <= last:
-            return self._reject(source, "duplicate")
+        checked = self._checked(t, distance, source, variance)
+        if isinstance(checked, str):
+            return self._reject(source, checked)
+        t, z, r = checked
         self._last_t_by_source[source] = t
 
         if not self._initialised or self._status_at(t) == "lost":
@@ -222,6 +218,38 @@ class VipFilter:
         self.accepted[source] += 1
         self._remember(source, t, z)
         return True
+
+    def _checked(self, t: float, distance: float, source: str,
+                 variance: float | None) -> tuple[float, float, float] | str:
+        """(t, distance, variance) of a usable measurement, else the REJECT_REASONS entry it fails."""
+        if source not in self._variances:
+            raise InvalidInputError(f"unknown VIP measurement source {source!r}; expected one of {VIP_SOURCES}")
+        try:
+            t = float(t)
+            z = float(distance)
+        except (TypeError, ValueError):
+            return "non_finite"
+        if not math.isfinite(t):
+            return "bad_time"
+        if not math.isfinite(z):
+            return "non_finite"
+        if z <= 0.0:
+            return "negative"
+        if variance is None:
+            r = self._variances[source]
+        else:
+            try:
+                r = float(variance)
+            except (TypeError, ValueError):
+                return "bad_variance"
+            if not (math.isfinite(r) and r > 0.0):
+                return "bad_variance"
+        if self._t is not None and t < self._t:
+            return "out_of_order"
+        last = self._last_t_by_source.get(source)
+        if last is not None and t <= last:
+            return "duplicate"
+        return t, z, r
 
     def update_measurements(
         self, t: float, measurements: Iterable[VipMeasurement], *, is_vip: bool = True
@@ -302,7 +330,7 @@ class VipFilter:
         self._last_accept_t = t
         self._consecutive_rejects.clear()
         # Readings from before a (re)initialisation describe another state of affairs.
-        self._recent = {k: v for k, v in self._recent.items() if v[0] >= t}
+        self._recent = {k: deque(r for r in v if r[0] >= t) for k, v in self._recent.items()}
 
     def _all_sources_persistently_rejected(self) -> bool:
         # "Every source" = every source that has reported since the last accepted update;
@@ -311,21 +339,31 @@ class VipFilter:
         return bool(counts) and min(counts) >= self.config.reinit_after
 
     def _remember(self, source: str, t: float, z: float) -> None:
-        self._recent[source] = (t, z)
+        q = self._recent.setdefault(source, deque())
+        q.append((t, z))
+        while q and q[0][0] < t - NEAREST_SMOOTH_S:
+            q.popleft()
 
     def _nearest(self, t: float, d: float, vip_speed: float) -> float | None:
+        """Smallest over sources of the source's mean recent reading at t (class doc, `NEAREST_SMOOTH_S`)."""
         floor = self.config.nearest_floor_ratio * d
         best: float | None = None
-        for t_i, z in self._recent.values():
-            age = t - t_i
-            if age > self.config.nearest_window_s or age < 0.0:
+        for readings in self._recent.values():
+            if not readings or not 0.0 <= t - readings[-1][0] <= self.config.nearest_window_s:
                 continue
-            # Move the reading to the query time: the VIP's filtered speed less the drone's own flight.
-            z_now = z + vip_speed * age - self.own.displacement(t_i, t)
-            if z_now < floor:
-                continue
-            if best is None or z_now < best:
-                best = z_now
+            t_last = readings[-1][0]
+            moved = []
+            for t_i, z in readings:
+                if t_i < t_last - NEAREST_SMOOTH_S:
+                    continue
+                # Move the reading to the query time: the VIP's filtered speed less the drone's own flight.
+                z_now = z + vip_speed * (t - t_i) - self.own.displacement(t_i, t)
+                if z_now >= floor:
+                    moved.append(z_now)
+            if moved:
+                z_mean = sum(moved) / len(moved)
+                if best is None or z_mean < best:
+                    best = z_mean
         return best
 
     def _reject(self, source: str, reason: str) -> bool:

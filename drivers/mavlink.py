@@ -1,7 +1,11 @@
 """MAVLink 2 flight link (pymavlink) for ArduPilot (GUIDED) and PX4 (OFFBOARD).
 
-Split by seam: mavlink_modes (tables), mavlink_connection (socket, reconnect, udpin peer),
-mavlink_telemetry (receive side), mavlink_commands (commands and modes); this module is the class.
+Split by seam (MAVSDK's action / offboard / telemetry split is the model): mavlink_modes (tables),
+mavlink_connection (socket, reconnect, udpin peer), mavlink_telemetry (receive side), mavlink_commands
+(commands with ACK and retry, modes: the action side), mavlink_stream (the setpoint stream with expiry: the
+offboard side), mavlink_autopilot (what differs between ArduPilot and PX4, behind one small interface),
+mavlink_params (parameters); this module is the class: settings, the I/O loop, connect and close. Its
+settings and their defaults are the `link` config section's (drivers/link_settings.py).
 
 Ids: the companion announces itself as MAV_TYPE_ONBOARD_CONTROLLER / MAV_AUTOPILOT_INVALID with
 system id `system_id` (default 1, the vehicle's own, as a companion computer on the vehicle does) and
@@ -16,6 +20,7 @@ between polls, so a simulation drives link and vehicle deterministically.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import select
@@ -25,13 +30,16 @@ from typing import Any, Callable
 
 from drivers.mavlink_commands import CommandsMixin
 from drivers.mavlink_stream import StreamMixin
-from drivers.mavlink_connection import ConnectionKeeper, LinkStats, Tlog, check_url
+from drivers.link_settings import link_settings
+from drivers.mavlink_autopilot import AUTOPILOTS, Autopilot
+from drivers.mavlink_connection import ConnectionKeeper, LinkStats, Tlog
 from drivers.mavlink_modes import (ARDUCOPTER_MODES, POSITION_TYPE_MASK, PX4_MODES, STREAMED, VELOCITY_TYPE_MASK,
                                    decode_mode, encode_mode, mavlink, mavutil, signing_key_bytes)
+from drivers.mavlink_params import HOLD_SETPOINTS, ParamsMixin, check_guided_timeout
 from drivers.mavlink_telemetry import TelemetryMixin
 from neo_flight.config import LinkConfig
 from neo_flight.errors import InvalidInputError, LinkLost, LinkTimeout, NotConnected
-from neo_flight.types import Clock, MonotonicClock, SimClock, VelocityCommand
+from neo_flight.types import Clock, MonotonicClock, SimClock
 
 __all__ = [
     "MavlinkLink",
@@ -50,79 +58,55 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-class MavlinkLink(TelemetryMixin, CommandsMixin, StreamMixin):
+class MavlinkLink(TelemetryMixin, CommandsMixin, StreamMixin, ParamsMixin):
     """A `FlightLink` over MAVLink 2 to one autopilot (ArduPilot GUIDED or PX4 OFFBOARD)."""
 
-    def __init__(
-        self,
-        url: str,
-        *,
-        autopilot: str = "auto",
-        system_id: int = 1,
-        component_id: int = 191,
-        target_system: int | str | None = 1,
-        heartbeat_timeout: float = 3.0,
-        command_expiry: float = 0.5,
-        stream_hz: float = 10.0,
-        telemetry_hz: float = 10.0,
-        signing_key: str | bytes | None = None,
-        tlog: str | None = None,
-        clock: Clock | None = None,
-        lockstep: bool = False,
-        idle: Callable[[float], None] | None = None,
-        lockstep_step: float = 0.01,
-        command_timeout: float = 1.0,
-        command_retries: int = 3,
-        mode_timeout: float = 3.0,
-        arm_retry_interval: float = 1.0,
-        px4_prestream_s: float = 1.0,
-        startup_grace: float = 5.0,
-        reconnect_backoff_max_s: float = 5.0,
-    ) -> None:
-        if autopilot not in ("auto", "ardupilot", "px4"):
-            raise InvalidInputError(f"autopilot must be auto, ardupilot or px4, got {autopilot!r}")
-        for name, lo, v in (("system_id", 1, system_id), ("component_id", 1, component_id)):
-            if not lo <= int(v) <= 255:
-                raise InvalidInputError(f"{name} must be in 1..255, got {v}")
-        if stream_hz < 10.0:
-            raise InvalidInputError(f"stream_hz must be >= 10 (autopilot timeouts), got {stream_hz}")
-        for name, v in (("heartbeat_timeout", heartbeat_timeout), ("command_expiry", command_expiry),
-                        ("command_timeout", command_timeout), ("mode_timeout", mode_timeout)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise InvalidInputError(f"{name} must be a positive number of seconds, got {v!r}")
+    #: Constructor keyword -> the `link` config field it sets; the defaults and the checks are the config's
+    #: (drivers/link_settings.py), so `MavlinkLink(url, stream_hz=5)` is refused by the rule YAML obeys.
+    KEYWORDS = {
+        "url": "url", "autopilot": "autopilot", "system_id": "system_id", "component_id": "component_id",
+        "target_system": "target_system", "heartbeat_timeout": "heartbeat_timeout_s",
+        "command_expiry": "command_expiry_s", "stream_hz": "stream_hz", "signing_key": "signing_key",
+        "tlog": "tlog", "guided_timeout_s": "guided_timeout_s",
+        "telemetry_hz": "mavlink.telemetry_hz", "command_timeout": "mavlink.command_timeout_s",
+        "command_retries": "mavlink.command_retries", "mode_timeout": "mavlink.mode_timeout_s",
+        "arm_retry_interval": "mavlink.arm_retry_interval_s", "px4_prestream_s": "mavlink.px4_prestream_s",
+        "startup_grace": "mavlink.startup_grace_s", "reconnect_backoff_max_s": "mavlink.reconnect_backoff_max_s",
+    }
+
+    def __init__(self, url: str, *, config: LinkConfig | None = None, clock: Clock | None = None,
+                 lockstep: bool = False, idle: Callable[[float], None] | None = None, lockstep_step: float = 0.01,
+                 **settings: Any) -> None:
+        """`settings`: any of `KEYWORDS` (e.g. autopilot="px4", command_timeout=0.3); what is not given comes
+        from `config` (default `LinkConfig()`). `signing_key` may also be 32 raw bytes; `target_system`
+        None or "auto" binds to the first vehicle heard. Raises ConfigError for values the config refuses."""
+        if "target_system" in settings and settings["target_system"] is None:
+            settings["target_system"] = "auto"
+        cfg = link_settings("MavlinkLink", self.KEYWORDS, {**settings, "url": url},
+                            dataclasses.replace(config or LinkConfig(), kind="mavlink"))
+        #: The checked `link` section this link runs on.
+        self.config = cfg
         self._clock: Clock = clock or MonotonicClock()
         if isinstance(self._clock, SimClock) and not lockstep:
             raise InvalidInputError("a SimClock needs lockstep=True: no thread can wait on simulated time")
-        if system_id == 255:
+        if cfg.system_id == 255:
             log.warning("companion system id 255 is the usual ground-station id: it can mask the GCS failsafe")
-        check_url(url)
         self.url = url
-        self.autopilot_setting = autopilot
-        self.autopilot = "ardupilot" if autopilot == "auto" else autopilot
-        self.system_id = int(system_id)
-        self.component_id = int(component_id)
-        if isinstance(target_system, str) and target_system.strip().lower() == "auto":
-            target_system = None
-        if target_system is not None and not (isinstance(target_system, int) and 1 <= target_system <= 255):
-            raise InvalidInputError(f"target_system must be 1..255 or 'auto', got {target_system!r}")
-        #: The vehicle's system id (1 by default; None: 'auto', bound to the first vehicle heartbeat).
-        self.target_system = target_system
-        self._bound = False
-        self.target_component = 1
-        self.heartbeat_timeout = float(heartbeat_timeout)
-        self.command_expiry = float(command_expiry)
-        self.stream_period = 1.0 / float(stream_hz)
-        self.telemetry_hz = float(telemetry_hz)
-        self.command_timeout = float(command_timeout)
-        self.command_retries = int(command_retries)
-        self.mode_timeout = float(mode_timeout)
-        self.arm_retry_interval = float(arm_retry_interval)
-        self.px4_prestream_s = float(px4_prestream_s)
-        self.startup_grace = float(startup_grace)
+        self._apply_settings(cfg)
         self.lockstep = bool(lockstep)
         self._idle = idle or self._clock.sleep
         self._lockstep_step = float(lockstep_step)
         self.stats = LinkStats()
+        #: The firmware's hold on our last setpoint, set at connect (None: leave it); drivers/mavlink_params.py.
+        self.guided_timeout_s = check_guided_timeout(cfg.guided_timeout_s)
+        self._params: dict[str, tuple[float, int]] = {}
+        self._param_gen = 0
+        self._hold_param = ""
+        self._hold_want = math.nan
+        self._hold_state = "off"  # off | pending | confirmed | mismatch | silent
+        self._hold_confirmed: float | None = None
+        self._hold_tries = 0
+        self._hold_next = math.inf
 
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
@@ -132,50 +116,53 @@ class MavlinkLink(TelemetryMixin, CommandsMixin, StreamMixin):
         self._closed = False
         self._connected = False
         self._last_seq: dict[tuple[int, int], int] = {}
-        # Latest telemetry pieces.
-        self._hb_t: float | None = None
-        self._mode: str = "UNKNOWN"
-        self._armed = False
-        self._pos = (math.nan, math.nan, math.nan)
-        self._vel = (math.nan, math.nan, math.nan)
-        self._att = (math.nan, math.nan, math.nan)
-        self._rel_alt: float | None = None
-        self._home_amsl: float | None = None  # GLOBAL_POSITION_INT alt - relative_alt, m
-        self._battery = math.nan
-        self._landed_state: int | None = None
-        self._status_text = ""
-        self._status_seq = 0
-        self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, generation)
-        self._ack_gen = 0
-        self._msg_counts: dict[str, int] = {}
-        # Mode bookkeeping.
-        self._requested: set[str] = set()
-        self._override = False
-        self._override_mode = ""
-        self._desired_mode: str | None = None
-        self._startup_until = math.inf
-        self._reask_at: float | None = None
-        # Streamer.
-        self._stream_cmd: VelocityCommand | None = None
-        self._stream_expires = -math.inf
-        self._stream_next = 0.0
-        self._expired_pending = False
-        self._px4_offboard_wanted_at: float | None = None
-        self._px4_offboard_last_ask = -math.inf
+        self._init_telemetry()
+        self._init_modes()
+        self._init_stream()
         self._next_hb = 0.0
 
         self._autopilot_ms: int | None = None
         self._rerequest_pending = False
         self._rerequest_due = False
-        self._tlog = Tlog(tlog) if tlog else None
+        self._tlog = Tlog(cfg.tlog) if cfg.tlog else None
         try:
             self._keeper = ConnectionKeeper(url, source_system=self.system_id, source_component=self.component_id,
-                                            signing_key=signing_key, on_sent=self._on_sent, stats=self.stats,
-                                            backoff_max_s=reconnect_backoff_max_s)
+                                            signing_key=cfg.signing_key, on_sent=self._on_sent, stats=self.stats,
+                                            backoff_max_s=cfg.mavlink.reconnect_backoff_max_s)
         except Exception:
             if self._tlog:
                 self._tlog.close()
             raise
+
+    def _apply_settings(self, cfg: LinkConfig) -> None:
+        """The checked settings as the attributes the link's parts read (ids, timers, rates)."""
+        self.autopilot_setting = cfg.autopilot
+        self.autopilot = "ardupilot" if cfg.autopilot == "auto" else cfg.autopilot
+        self.system_id = int(cfg.system_id)
+        self.component_id = int(cfg.component_id)
+        #: The vehicle's system id (1 by default; None: 'auto', bound to the first vehicle heartbeat).
+        self.target_system = None if isinstance(cfg.target_system, str) else int(cfg.target_system)
+        self._bound = False
+        self.target_component = 1
+        m = cfg.mavlink
+        self.heartbeat_timeout = float(cfg.heartbeat_timeout_s)
+        self.command_expiry = float(cfg.command_expiry_s)
+        # At least HOLD_SETPOINTS setpoints inside the firmware's own hold on the last one (GUID_TIMEOUT,
+        # drivers/mavlink_params.py), so one late or lost setpoint never starts the firmware's stop.
+        hold = cfg.guided_timeout_s
+        self.stream_period = min(1.0 / float(cfg.stream_hz), hold / HOLD_SETPOINTS if hold else math.inf)
+        self.telemetry_hz = float(m.telemetry_hz)
+        self.command_timeout = float(m.command_timeout_s)
+        self.command_retries = int(m.command_retries)
+        self.mode_timeout = float(m.mode_timeout_s)
+        self.arm_retry_interval = float(m.arm_retry_interval_s)
+        self.px4_prestream_s = float(m.px4_prestream_s)
+        self.startup_grace = float(m.startup_grace_s)
+
+    @property
+    def _ap(self) -> Autopilot:
+        """The behaviour of the autopilot we talk to (it may change when 'auto' learns it from a heartbeat)."""
+        return AUTOPILOTS[self.autopilot]
 
     @property
     def _conn(self) -> Any:
@@ -183,17 +170,10 @@ class MavlinkLink(TelemetryMixin, CommandsMixin, StreamMixin):
 
     @classmethod
     def from_config(cls, cfg: LinkConfig | None = None, **overrides: Any) -> "MavlinkLink":
-        """A link from the `link:` config section (keyword overrides win)."""
+        """A link from the `link:` config section (keyword overrides, `KEYWORDS` or runtime ones, win)."""
         cfg = cfg or LinkConfig()
         url = overrides.pop("url", cfg.url)
-        kw: dict[str, Any] = dict(
-            autopilot=cfg.autopilot, system_id=cfg.system_id, component_id=cfg.component_id,
-            target_system=cfg.target_system, heartbeat_timeout=cfg.heartbeat_timeout_s,
-            command_expiry=cfg.command_expiry_s, stream_hz=cfg.stream_hz, signing_key=cfg.signing_key,
-            tlog=cfg.tlog,
-        )
-        kw.update(overrides)
-        return cls(url, **kw)
+        return cls(url, config=cfg, **overrides)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -265,10 +245,14 @@ class MavlinkLink(TelemetryMixin, CommandsMixin, StreamMixin):
                 self._rerequest_pending = True  # re-bind on the next heartbeat, then re-ask the streams
                 self._autopilot_ms = None  # it may have rebooted: its clock restarts
                 self._next_hb = now
+                self._hold_state = "again" if self._hold_state != "off" else "off"
         self.poll()
         if self._rerequest_due:
             self._rerequest_due = False
             self._request_rates_nowait()
+            if self._hold_state == "again":  # a restarted SITL (-w) forgot the timeout: set it again
+                self._hold_begin(now)
+        self._hold_service(now)
         if now >= self._next_hb:
             self._next_hb = now + 1.0
             self._send("heartbeat_send", mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
@@ -362,6 +346,7 @@ class MavlinkLink(TelemetryMixin, CommandsMixin, StreamMixin):
             self._requested = {self._mode}
             self._startup_until = self._clock.now() + self.startup_grace
         self._request_rates()
+        self._hold_begin(self._clock.now())
 
 
     def close(self) -> None:

@@ -5,7 +5,7 @@ import logging
 import math
 
 from drivers.link import SEVERITIES
-from drivers.mavlink_modes import (FOLLOW_UPS, RESULT_NAMES, ROLES, STREAMED, command_name, encode_mode,
+from drivers.mavlink_modes import (FOLLOW_UPS, RESULT_NAMES, STREAMED, command_name, encode_mode,
                                    mavlink)
 from neo_flight.errors import CommandRejected, InvalidInputError, LinkTimeout
 from neo_flight.types import VelocityCommand
@@ -15,6 +15,15 @@ log = logging.getLogger("drivers.mavlink")
 
 class CommandsMixin:
     """Command side of `MavlinkLink` (state lives on the link; see its __init__)."""
+
+    def _init_modes(self) -> None:
+        """Mode bookkeeping: what we asked for, pilot override, start-up re-asks (called by the link's __init__)."""
+        self._requested: set[str] = set()
+        self._override = False
+        self._override_mode = ""
+        self._desired_mode: str | None = None
+        self._startup_until = math.inf
+        self._reask_at: float | None = None
 
     # ------------------------------------------------------------------ commands
     def command(self, command: int, *params: float, timeout: float | None = None,
@@ -110,18 +119,17 @@ class CommandsMixin:
     def arm(self, timeout: float = 60.0) -> None:
         """Put the vehicle in its velocity mode and arm, retrying through pre-arm refusals until timeout."""
         self._require()
+        self._hold_check_before_arming()  # drivers/mavlink_params.py: the firmware's blackout hold
         deadline = self._clock.now() + timeout
-        velocity_mode = ROLES[self.autopilot]["velocity"]
-        if self.autopilot == "px4":
-            self._prestream(self.px4_prestream_s)
+        velocity_mode = self._ap.roles["velocity"]
+        self._ap.prepare_arm(self, first=True)
         last: Exception | None = None
         while True:
             try:
                 if self._mode != velocity_mode:
                     self.set_mode(velocity_mode, timeout=max(0.1, min(self.mode_timeout,
                                                                       deadline - self._clock.now())))
-                if self.autopilot == "px4":
-                    self._prestream(0.0)
+                self._ap.prepare_arm(self, first=False)
                 self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
                 if self._wait_until(lambda: self._armed, max(0.1, min(2.0, deadline - self._clock.now()))):
                     return
@@ -159,27 +167,7 @@ class CommandsMixin:
         alt = float(altitude_m)
         if not math.isfinite(alt) or alt <= 0:
             raise InvalidInputError(f"take-off altitude must be a positive number of metres, got {altitude_m!r}")
-        if self.autopilot == "px4":
-            # PX4 reads a COMMAND_LONG take-off altitude (param7) as AMSL, not above home.
-            if self._home_amsl is None and not self._wait_until(lambda: self._home_amsl is not None, 1.0):
-                raise LinkTimeout("PX4 take-off needs the home altitude (AMSL) from GLOBAL_POSITION_INT, "
-                                  "none received: wait for the position estimate and try again")
-            with self._lock:
-                self._requested = {"AUTO.TAKEOFF", "AUTO.LOITER", self._mode}
-            self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
-                         self._home_amsl + alt)
-            with self._lock:
-                self._stream_cmd = None  # only now: a refused take-off must not leave OFFBOARD without setpoints
-            return
-        if self._mode != "GUIDED":
-            self.set_mode("GUIDED")
-        retries0 = self.stats.command_retries
-        try:
-            self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
-        except CommandRejected:
-            # A retry after a lost ACK is refused because the first one worked: trust the telemetry.
-            if self.stats.command_retries == retries0 or not self._wait_until(self._leaving_ground, 1.0):
-                raise
+        self._ap.takeoff(self, alt)
 
     def _leaving_ground(self) -> bool:
         if self._landed_state is not None:
@@ -189,41 +177,19 @@ class CommandsMixin:
     def hold(self) -> None:
         """Stop and hold position (ArduPilot: zero velocity in GUIDED; PX4: Hold before the stream ends)."""
         self._require()
-        now = self._clock.now()
-        if self.autopilot == "px4":
-            with self._lock:
-                self._px4_offboard_wanted_at = None
-                self._stream_cmd = VelocityCommand.zero(t=now, reason="expired")
-                self._stream_expires = now + 2.0
-            self.set_mode("AUTO.LOITER")
-            with self._lock:
-                self._stream_cmd = None
-            return
-        with self._lock:
-            self._stream_cmd = None
-        if self._mode == "GUIDED":
-            self._send_setpoint(VelocityCommand.zero(t=now))
-        else:
-            self.set_mode("BRAKE" if not self._landed() else "GUIDED")
+        self._ap.hold(self, self._clock.now())
 
     def land(self) -> None:
         self._require()
-        self._end_stream_for(ROLES[self.autopilot]["land"])
+        self._end_stream_for(self._ap.roles["land"])
 
     def rtl(self) -> None:
         self._require()
-        self._end_stream_for(ROLES[self.autopilot]["rtl"])
+        self._end_stream_for(self._ap.roles["rtl"])
 
     def _end_stream_for(self, mode: str) -> None:
-        with self._lock:
-            self._px4_offboard_wanted_at = None
-            if self.autopilot == "px4" and self._stream_cmd is not None:
-                self._stream_cmd = VelocityCommand.zero(t=self._clock.now(), reason="expired")
-                self._stream_expires = self._clock.now() + 2.0
-            else:
-                self._stream_cmd = None
-        if self.autopilot == "ardupilot" and self._mode == "GUIDED":
-            self._send_setpoint(VelocityCommand.zero(t=self._clock.now()))  # stop before the mode switch
+        """Switch to a land/return mode, ending our setpoint stream the autopilot's way first."""
+        self._ap.release_stream(self, self._clock.now())
         self.set_mode(mode)
         with self._lock:
             self._stream_cmd = None

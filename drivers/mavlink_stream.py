@@ -1,6 +1,7 @@
 """The link's setpoint streamer: body-FRD velocity setpoints at stream_hz, expiry, PX4 OFFBOARD entry."""
 from __future__ import annotations
 
+import math
 
 from drivers.mavlink_modes import VELOCITY_TYPE_MASK, mavlink
 from neo_flight.errors import InvalidInputError
@@ -9,6 +10,15 @@ from neo_flight.types import VelocityCommand
 
 class StreamMixin:
     """Setpoint side of `MavlinkLink` (state lives on the link; see its __init__)."""
+
+    def _init_stream(self) -> None:
+        """The streamed setpoint, its expiry and PX4's OFFBOARD entry (called by the link's __init__)."""
+        self._stream_cmd: VelocityCommand | None = None
+        self._stream_expires = -math.inf
+        self._stream_next = 0.0
+        self._expired_pending = False
+        self._px4_offboard_wanted_at: float | None = None
+        self._px4_offboard_last_ask = -math.inf
 
     def send_setpoint_once(self, cmd: VelocityCommand) -> None:
         """One body-FRD velocity setpoint now, not streamed and never expired by the link (measurements:
@@ -38,8 +48,7 @@ class StreamMixin:
             self._stream_cmd = cmd
             self._stream_expires = stamp + self.command_expiry
             self._stream_next = now + self.stream_period
-            if self.autopilot == "px4" and self._mode != "OFFBOARD" and self._px4_offboard_wanted_at is None:
-                self._px4_offboard_wanted_at = now + 0.3
+            self._ap.on_setpoint(self, now)
             self._send_setpoint(cmd)
             self._maybe_enter_offboard(now)
 
@@ -54,32 +63,18 @@ class StreamMixin:
                 # stale command keeps the autopilot's own timeout meaningful.
                 self.stats.expired_commands += 1
                 zero = VelocityCommand.zero(t=now, reason="expired")
-                if self.autopilot == "px4" and self._mode == "OFFBOARD":
-                    # PX4 must not lose its OFFBOARD stream by accident: stream zero until Hold shows.
-                    self._stream_cmd = zero
-                    self._stream_expires = now + 2.0
-                    self._px4_offboard_wanted_at = None
-                    self._request_mode_nowait("AUTO.LOITER")
-                else:
-                    self._stream_cmd = None
+                self._ap.on_expired(self, now)  # PX4 in OFFBOARD: keeps streaming zero until Hold shows
                 self._send_setpoint(zero)
                 return
-            if self.autopilot == "px4" and self._mode == "AUTO.LOITER" and self._stream_cmd is not None \
-                    and self._stream_cmd.reason == "expired":
-                self._stream_cmd = None  # Hold reached: the zero stream may end now
+            if self._ap.stream_done(self):
+                self._stream_cmd = None  # PX4's Hold reached: the zero stream may end now
                 return
             self._send_setpoint(cmd)
             self._maybe_enter_offboard(now)
 
     def _maybe_enter_offboard(self, now: float) -> None:
-        """PX4: once setpoints flow, switch from a hold we own to OFFBOARD (asked at most once a second)."""
-        if self.autopilot != "px4" or self._mode == "OFFBOARD" or self._override:
-            return
-        if self._px4_offboard_wanted_at is None or now < self._px4_offboard_wanted_at:
-            return
-        if now - self._px4_offboard_last_ask >= 1.0:
-            self._px4_offboard_last_ask = now
-            self._request_mode_nowait("OFFBOARD")
+        """Once setpoints flow, the autopilot's velocity mode where it must be entered (PX4 OFFBOARD)."""
+        self._ap.enter_velocity_mode(self, now)
 
     def _send_setpoint(self, cmd: VelocityCommand) -> None:
         self._send(

@@ -14,6 +14,24 @@ log = logging.getLogger("drivers.mavlink")
 class TelemetryMixin:
     """Receive side of `MavlinkLink` (state lives on the link; see its __init__)."""
 
+    def _init_telemetry(self) -> None:
+        """The latest telemetry pieces, command acks and message counts (called by the link's __init__)."""
+        self._hb_t: float | None = None
+        self._mode: str = "UNKNOWN"
+        self._armed = False
+        self._pos = (math.nan, math.nan, math.nan)
+        self._vel = (math.nan, math.nan, math.nan)
+        self._att = (math.nan, math.nan, math.nan)
+        self._rel_alt: float | None = None
+        self._home_amsl: float | None = None  # GLOBAL_POSITION_INT alt - relative_alt, m
+        self._battery = math.nan
+        self._landed_state: int | None = None
+        self._status_text = ""
+        self._status_seq = 0
+        self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, generation)
+        self._ack_gen = 0
+        self._msg_counts: dict[str, int] = {}
+
     @property
     def autopilot_time_s(self) -> float | None:
         """The autopilot's own clock (time_boot_ms of its latest timed message), s; None before any."""

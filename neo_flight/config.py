@@ -11,7 +11,6 @@ so every package may import it without a cycle.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -20,7 +19,11 @@ import yaml
 
 from neo_flight.config_checks import check_estimation, check_link, check_supervisor
 from neo_flight.config_fields import F  # noqa: F401 - re-exported (scenario.py uses F)
-from neo_flight.config_loading import SECTION_VALIDATORS, _build  # noqa: F401 - _build re-exported (scenario.py)
+from neo_flight.config_link import MavlinkConfig, TelloConfig
+from neo_flight.config_perception import (CameraConfig, EstimationConfig, ModelsConfig, RecalibrationConfig, VestConfig,
+                                         validate_models, validate_vest)
+from neo_flight.config_loading import RENAMED_KEYS, SECTION_VALIDATORS, checked_section, section_problems
+from neo_flight.config_loading import _build  # noqa: F401 - re-exported (scenario.py)
 from neo_flight.config_timing import PerceptionConfig, VehicleConfig
 from neo_flight.errors import ConfigError
 from neo_flight.link_url import LinkUrl, parse_link_url
@@ -42,6 +45,8 @@ __all__ = [
     "SupervisorConfig",
     "SafetyConfig",
     "LinkConfig",
+    "MavlinkConfig",
+    "TelloConfig",
     "RecorderConfig",
     "FlightConfig",
     "load_config",
@@ -49,125 +54,8 @@ __all__ = [
     "config_to_mapping",
     "default_config_path",
     "validate_section",
+    "checked_section",
 ]
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """The drone's camera: source, size, field of view, mounting pitch."""
-
-    source: str = "0"  # device index, file, URL, image folder or "tello"
-    width: int = F(960, lo=1)
-    height: int = F(720, lo=1)
-    fov_deg: float = F(82.6, lo=1.0, hi=179.0, doc="Tello: 82.6 deg diagonal")
-    fov_axis: str = F("diagonal", choices=("diagonal", "horizontal", "vertical"))
-    #: Explicit intrinsics override the FoV when fx is given.
-    fx: float | None = F(None, lo=0.0, lo_open=True)
-    fy: float | None = F(None, lo=0.0, lo_open=True)
-    cx: float | None = None
-    cy: float | None = None
-    #: Camera pitch below the horizon, rad (positive down). The Tello's camera is level.
-    pitch_rad: float = F(0.0, lo=-math.pi / 2, hi=math.pi / 2)
-    fps: float = F(30.0, lo=0.0, lo_open=True)
-    read_timeout_s: float = F(1.0, lo=0.0, lo_open=True)
-
-
-@dataclass(frozen=True)
-class ModelsConfig:
-    """Perception networks (never downloaded: paths to files the user brings)."""
-
-    detector: str | None = None
-    detector_layout: str = F("auto", choices=("auto", "yolov8", "yolox", "fastestdet"))
-    detector_input_size: int | None = F(None, lo=32)
-    detector_conf: float = F(0.25, lo=0.0, hi=1.0)
-    detector_iou: float = F(0.45, lo=0.0, hi=1.0)
-    depth: str | None = None
-    depth_kind: str = F("monodepth2", choices=("monodepth2", "midas", "pydnet"))
-    depth_min_m: float = F(0.1, lo=0.0, lo_open=True)
-    depth_max_m: float = F(100.0, lo=0.0, lo_open=True)
-    #: pydnet (NHWC disparity) kinds: input width, a multiple of 64; the height follows the frame's aspect;
-    #: None keeps PyDNet's KITTI pixel count 640x192 at the frame's aspect (1280x720 -> 448x256).
-    depth_input_width: int | None = F(None, lo=64)
-    #: Stereo baseline (m) a disparity network learnt from: its own metric scale (0.54 = KITTI).
-    depth_stereo_constant: float = F(0.54, lo=0.0, lo_open=True)
-    #: Run the depth network at most this often (s; 0 = every frame); estimates carry the map's age.
-    depth_interval_s: float = F(0.0, lo=0.0)
-    #: Run the depth network in its own thread on the newest frame, at its own rate.
-    depth_thread: bool = False
-    #: Tiled detection for small obstacles: tile side in frame px (0 = whole frame only).
-    detector_tile_px: int = F(0, lo=0)
-    detector_tile_overlap: float = F(0.25, lo=0.0, hi=0.9)
-    #: The tiles run at most this often (s; 0 = every frame); the whole frame runs every frame.
-    detector_tile_interval_s: float = F(0.0, lo=0.0)
-    #: "vest" finds the VIP by their hazard vest's colour; "detector" uses a VIP class of the detector.
-    vip_detector: str = F("vest", choices=("vest", "detector"))
-    vip_class: str = "vip"
-    reid: str | None = None
-    reid_threshold: float = F(0.9, lo=-1.0, hi=1.0, doc="retail-0288: same person 0.98-1.00, different 0.53-0.87")
-    providers: list[str] = F(factory=lambda: ["CPUExecutionProvider"])
-    threads: int | None = F(None, lo=1)
-    #: Run perception in a worker thread (real time); lockstep runs it inline.
-    worker: bool = True
-
-
-@dataclass(frozen=True)
-class VestConfig:
-    """Colour thresholds for the hazard vest (OpenCV HSV: H 0-179, S and V 0-255)."""
-
-    #: List of [h_lo, s_lo, v_lo, h_hi, s_hi, v_hi] ranges; defaults: fluorescent yellow, orange.
-    hsv_ranges: list[list[int]] = F(factory=lambda: [[22, 110, 120, 42, 255, 255], [5, 140, 140, 20, 255, 255]])
-    min_area_px: int = F(60, lo=1)
-    min_fill: float = F(0.35, lo=0.0, hi=1.0)
-    aspect_min: float = F(0.5, lo=0.0, lo_open=True, doc="vest box height / width")
-    aspect_max: float = F(3.0, lo=0.0, lo_open=True)
-    morph_kernel_px: int = F(5, lo=1)
-    vest_height_m: float = F(0.63, lo=0.0, lo_open=True)
-    #: Colour search runs on the frame downscaled to at most this width (areas/kernels stay in frame px).
-    max_width_px: int = F(640, lo=32)
-    #: At most this many ranked vest candidates per frame.
-    max_candidates: int = F(5, lo=1)
-    #: Fill of the blob box's emptier end third (top or bottom) over its fuller one: rejects cones.
-    min_taper: float = F(0.45, lo=0.0, hi=1.0)
-    #: Shortest box side of a vest, frame px (smaller fragments are noise, not measurable vests).
-    min_side_px: int = F(12, lo=1)
-
-
-@dataclass(frozen=True)
-class RecalibrationConfig:
-    """Dynamic recalibration (paper Algorithm 1)."""
-
-    enabled: bool = True
-    window: int = F(5, lo=1)
-    window_s: float = F(5.0, lo=0.0, lo_open=True)
-    alpha: float = F(0.75, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
-    tau: float = F(0.30, lo=0.0, lo_open=True)
-    fps: float = F(30.0, lo=0.0, lo_open=True)
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class EstimationConfig:
-    """Which estimators run, and their calibration (a calibration YAML overrides the numbers)."""
-
-    calibration_file: str | None = None
-    vip_methods: list[str] = F(factory=lambda: ["regression", "neo", "geometric"])
-    obstacle_methods: list[str] = F(factory=lambda: ["neo", "geometric"])
-    #: Regression d = a*w + b*h + c*A + intercept on the VIP (vest) box in frame pixels.
-    regression: dict[str, float] | None = None
-    regression_features: list[str] = F(factory=lambda: ["w", "h", "area"])
-    focal_px: float | None = F(None, lo=0.0, lo_open=True)
-    neo_m: float | None = None
-    neo_s: float | None = None
-    normalization: str = F(
-        "lt", choices=("center", "five_point_uniform", "five_point_center_weighted", "disc", "ring", "lt", "median", "mean")
-    )
-    percentile: float = F(10.0, lo=0.0, hi=100.0, lo_open=True)
-    stride: int = F(2, lo=1, doc="pixel sampling stride inside boxes (DESIGN: stride-2 sample + partition)")
-    class_heights: dict[str, float] = F(factory=dict)
-    recalibration: RecalibrationConfig = F(factory=RecalibrationConfig)
-    blur_threshold: float = F(15.0, lo=0.0)
-    #: Relative jump in the VIP box's aspect (h/w) or height that marks the reference unreliable.
-    reference_jump: float = F(0.25, lo=0.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -231,7 +119,9 @@ class ZonesConfig:
     hysteresis_m: float = F(0.2, lo=0.0)
     enter_k: int = F(2, lo=1)
     enter_n: int = F(3, lo=1)
-    clear_m: int = F(5, lo=1)
+    #: Lower or clear a hazard after this many consecutive frames without it (a frame count; the old key
+    #: `clear_m` still loads, with a DeprecationWarning).
+    clear_frames: int = F(5, lo=1)
     corridor_width_m: float | None = F(None, lo=0.0, lo_open=True)
     match_radius_m: float = F(1.0, lo=0.0, lo_open=True)
     method: str = F("neo", choices=("neo", "geometric", "regression"))
@@ -241,6 +131,14 @@ class ZonesConfig:
     vip_hold_s: float = F(1.0, lo=0.0)
     #: A track becomes a hazard only once one of its detections scored this much (safety.zone_evidence).
     confirm_score: float = F(0.5, lo=0.0, hi=1.0)
+
+    @property
+    def clear_m(self) -> int:
+        """Deprecated name of `clear_frames` (it was never metres)."""
+        import warnings
+
+        warnings.warn("ZonesConfig.clear_m is deprecated: read clear_frames", DeprecationWarning, stacklevel=2)
+        return self.clear_frames
 
 
 @dataclass(frozen=True)
@@ -283,8 +181,9 @@ class SupervisorConfig:
     geofence_land_s: float = F(10.0, lo=0.0)
     takeoff_timeout_s: float = F(30.0, lo=0.0, lo_open=True)
     #: Modes we command; leaving them after being in them is a pilot override. Empty disables the check.
+    # AUTO.LOITER: PX4 enters it by itself when its take-off ends, and the link's hold() asks for it
     commanded_modes: list[str] = F(factory=lambda: ["GUIDED", "GUIDED_NOGPS", "OFFBOARD", "LAND", "AUTO.LAND",
-                                                    "TAKEOFF", "AUTO.TAKEOFF"])
+                                                    "TAKEOFF", "AUTO.TAKEOFF", "AUTO.LOITER"])
 
 
 @dataclass(frozen=True)
@@ -306,6 +205,11 @@ class LinkConfig:
     target_system: int | str = F(1, lo=1, hi=255, doc="the vehicle's system id, or 'auto': the first vehicle heard")
     heartbeat_timeout_s: float = F(3.0, lo=0.0, lo_open=True)
     command_expiry_s: float = F(0.5, lo=0.0, lo_open=True)
+    #: The firmware's own hold on our last setpoint when nothing more arrives (uplink blackout), set and verified
+    #: at connect: ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T (at least 0.5 s there; drivers/mavlink_params.py).
+    #: The stopping envelope counts it (controllers/envelope.py, 1'), and the link streams at least 3 setpoints
+    #: per hold. 0.1 s, ArduPilot's minimum: 0.5 s (= command_expiry_s) cost `default` half its time in band.
+    guided_timeout_s: float = F(0.1, lo=0.1, hi=5.0, doc="s, ArduPilot GUID_TIMEOUT / PX4 COM_OF_LOSS_T, set at connect")
     stream_hz: float = F(10.0, lo=10.0, hi=50.0)
     signing_key: str | None = None
     tlog: str | None = None
@@ -313,8 +217,12 @@ class LinkConfig:
     arm_timeout_s: float = F(60.0, lo=0.0, lo_open=True)
     tello_host: str = "192.168.10.1"
     tello_command_port: int = F(8889, lo=1, hi=65535)
-    tello_state_port: int = F(8890, lo=1, hi=65535)
+    tello_state_port: int = F(8890, lo=0, hi=65535, doc="0 = any free port")
     tello_bind_host: str = "0.0.0.0"
+    #: The MAVLink link's protocol timers (command ACKs, modes, arming, telemetry rate, reconnects).
+    mavlink: MavlinkConfig = F(factory=MavlinkConfig)
+    #: The Tello SDK link's timers (answers, retries, keep-alive, take-off and landing evidence).
+    tello: TelloConfig = F(factory=TelloConfig)
 
 
 @dataclass(frozen=True)
@@ -342,10 +250,10 @@ class FlightConfig:
 
 # --------------------------------------------------------------------------- loading
 
-def validate_section(obj: Any) -> list[str]:
-    """Cross-field problems of one section object (empty when valid)."""
-    validator = SECTION_VALIDATORS.get(type(obj))
-    return list(validator(obj)) if validator else []
+def validate_section(obj: Any, path: str = "") -> list[str]:
+    """Every problem of a section object built in code (empty when valid): each field's range, choices and
+    finiteness, nested sections, then the section's cross-field rules; lines start with `path`."""
+    return section_problems(obj, path)
 
 
 def _validate_follow(c: FollowConfig) -> list[str]:
@@ -366,27 +274,6 @@ def _validate_zones(c: ZonesConfig) -> list[str]:
     return out
 
 
-def _validate_models(c: ModelsConfig) -> list[str]:
-    if c.depth_min_m >= c.depth_max_m:
-        return [f"depth_min_m ({c.depth_min_m}) must be below depth_max_m ({c.depth_max_m})"]
-    return []
-
-
-def _validate_vest(c: VestConfig) -> list[str]:
-    out = []
-    for i, r in enumerate(c.hsv_ranges):
-        if len(r) != 6:
-            out.append(f"hsv_ranges[{i}]: got {r!r}, expected [h_lo, s_lo, v_lo, h_hi, s_hi, v_hi]")
-            continue
-        if not (0 <= r[0] <= r[3] <= 179):
-            out.append(f"hsv_ranges[{i}]: hue {r[0]}..{r[3]} must lie in 0..179 with lo <= hi")
-        if not (0 <= r[1] <= r[4] <= 255 and 0 <= r[2] <= r[5] <= 255):
-            out.append(f"hsv_ranges[{i}]: saturation/value must lie in 0..255 with lo <= hi")
-    if c.aspect_min >= c.aspect_max:
-        out.append(f"aspect_min ({c.aspect_min}) must be below aspect_max ({c.aspect_max})")
-    return out
-
-
 def _validate_flight(c: FlightConfig) -> list[str]:
     """Cross-section checks: the follow line must lie inside the camera's FoV band."""
     from neo_flight.geometry import camera_vfov_rad, follow_line_problems
@@ -395,11 +282,12 @@ def _validate_flight(c: FlightConfig) -> list[str]:
     return follow_line_problems(c.follow, vfov, c.camera.pitch_rad, prefix="follow")
 
 
+RENAMED_KEYS[ZonesConfig] = {"clear_m": "clear_frames"}
 SECTION_VALIDATORS.update({
     FollowConfig: _validate_follow,
     ZonesConfig: _validate_zones,
-    ModelsConfig: _validate_models,
-    VestConfig: _validate_vest,
+    ModelsConfig: validate_models,
+    VestConfig: validate_vest,
     FlightConfig: _validate_flight,
     LinkConfig: check_link,
     EstimationConfig: check_estimation,

@@ -40,14 +40,18 @@ def _unknown(names: list[str], known: tuple[str, ...], key: str) -> list[str]:
 
 
 def check_link(c: Any) -> list[str]:
-    """LinkConfig: a MAVLink URL must parse the way mavutil reads it."""
+    """LinkConfig: a MAVLink URL must parse the way mavutil reads it; target_system is 1..255 or 'auto'."""
+    out = []
+    ts = c.target_system
+    if isinstance(ts, str) and ts.strip().lower() != "auto":
+        out.append(f"target_system: got {ts!r}, expected 1..255 or 'auto' (the first vehicle heard)")
     if c.kind != "mavlink":
-        return []
+        return out
     try:
         parse_link_url(c.url)
     except ConfigError as exc:
-        return [f"url: {p}" for p in exc.problems]
-    return []
+        out += [f"url: {p}" for p in exc.problems]
+    return out
 
 
 def check_estimation(c: Any) -> list[str]:

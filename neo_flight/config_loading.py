@@ -4,15 +4,24 @@ problem collected with its key path. `neo_flight.config` and the simulator's sce
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import types as _pytypes
 import typing
+import warnings
 from typing import Any, Callable, Mapping
 
-__all__ = ["SECTION_VALIDATORS", "_build", "_check_range", "_convert"]
+from neo_flight.errors import ConfigError
+
+__all__ = ["SECTION_VALIDATORS", "RENAMED_KEYS", "section_problems", "checked_section", "_build", "_check_range", "_convert"]
+
+log = logging.getLogger(__name__)
 
 #: Cross-field validators by section class, filled in by `neo_flight.config` (a section's own rules).
 SECTION_VALIDATORS: dict[type, Callable[[Any], list[str]]] = {}
+#: Deprecated key -> its new name, by section class (filled in by `neo_flight.config`): the old key still
+#: loads, with a DeprecationWarning and a log line naming the new one.
+RENAMED_KEYS: dict[type, dict[str, str]] = {}
 
 
 def _type_name(tp: Any) -> str:
@@ -111,9 +120,57 @@ def _check_range(value: Any, meta: Mapping[str, Any], path: str, problems: list[
             problems.append(f"{path}: got {value!r}, expected {rel} {hi}" + (f" ({meta['doc']})" if meta.get("doc") else ""))
 
 
+def section_problems(obj: Any, path: str = "") -> list[str]:
+    """Every problem of a section object built in code: finite numbers, field ranges and choices (the `F`
+    metadata), nested sections, then the section's cross-field validator. The one check behind `load_config`'s
+    ranges and the `from_config`/keyword constructors of drivers, controllers and safety parts."""
+    problems: list[str] = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        where = f"{path}.{f.name}" if path else f.name
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            problems += section_problems(value, where)
+        elif isinstance(value, float) and not math.isfinite(value):
+            problems.append(f"{where}: got {value!r}, expected a finite number")
+        else:
+            _check_range(value, f.metadata, where, problems)
+    validator = SECTION_VALIDATORS.get(type(obj))
+    if validator is not None and not problems:  # cross-field rules assume each field is in range
+        problems.extend(f"{path}: {p}" if path else p for p in validator(obj))
+    return problems
+
+
+def checked_section(obj: Any, path: str) -> Any:
+    """`obj` itself when `section_problems` finds nothing; else ConfigError listing every problem (for parts
+    built from a section made in code, which no YAML loader checked)."""
+    problems = section_problems(obj, path)
+    if problems:
+        raise ConfigError(problems, path)
+    return obj
+
+
+def _renamed(cls: type, data: Mapping[str, Any], path: str) -> Mapping[str, Any]:
+    """`data` with deprecated keys of `cls` moved to their new names (warns once per key and load)."""
+    renames = RENAMED_KEYS.get(cls, {})
+    if not any(old in data for old in renames):
+        return data
+    out = dict(data)
+    for old, new in renames.items():
+        if old not in out:
+            continue
+        where = f"{path}.{old}" if path else old
+        msg = f"config key {where} is deprecated: write {new} (same value)"
+        warnings.warn(msg, DeprecationWarning, stacklevel=2)
+        log.warning("%s", msg)
+        value = out.pop(old)
+        out.setdefault(new, value)  # both given: the new name wins
+    return out
+
+
 def _build(cls: type, data: Mapping[str, Any], path: str, problems: list[str]) -> Any:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    data = _renamed(cls, data, path)
     for key in data:
         if key not in fields:
             where = f"{path}.{key}" if path else str(key)

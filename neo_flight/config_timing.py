@@ -6,10 +6,14 @@ ArduCopter SITL firmware's measured response (the real-autopilot issue's compari
 * a 1 m/s body-velocity step reaches 63 % after 0.83 s -> `velocity_tau_s = 0.83` (the definition of a
   first-order time constant);
 * a stop from 1 m/s after a zero setpoint falls below 0.1 m/s after 1.19 s. A first-order lag of 0.83 s
-  would need tau * ln(10) = 1.91 s, so the firmware brakes harder than the lag alone: on a jerk-limited
-  (triangular) deceleration profile, dv = 0.9 m/s in T = 1.19 s peaks at 2 * dv / T = 1.5 m/s^2
-  -> `max_decel_mps2 = 1.5`. The lag model with these two numbers stops SLOWER and LONGER than the
-  firmware (0.83 m from 1 m/s against about 0.6 m for the measured profile), i.e. on the safe side.
+  would need tau * ln(10) = 1.91 s, so the firmware brakes harder than the lag alone, close to constant
+  deceleration (sim_sitl/vehicle_tuning.py reproduces it with a 0.8 m/s^2 limit): dv = 0.9 m/s in
+  T = 1.19 s is a sustained dv / T = 0.76 m/s^2 -> `max_decel_mps2 = 0.76`. The envelope's model brakes at
+  this limit above the knee v = a * tau, so it must be the deceleration the vehicle SUSTAINS, not a peak:
+  the 1.5 m/s^2 peak of a triangular profile (the earlier default) made S_stop(1.4 m/s) 1.17 m where the
+  firmware-tuned vehicle needs about 1.27 m, and `dead_stop` at latency 0.4 s came within 1.96 m of the
+  VIP. With 0.76 the model stops slower and longer than the firmware at every speed (0.92 m from 1 m/s
+  against 0.74 m measured), i.e. on the safe side.
 """
 from __future__ import annotations
 
@@ -26,8 +30,8 @@ class VehicleConfig:
 
     velocity_tau_s: float = F(0.83, lo=0.0, lo_open=True, hi=5.0,
                               doc="s: time to 63 % of a velocity step (real ArduCopter SITL: 0.83 s)")
-    max_decel_mps2: float = F(1.5, lo=0.0, lo_open=True, hi=20.0,
-                              doc="m/s^2: braking limit (ArduCopter stop 1 -> 0.1 m/s in 1.19 s: 2*0.9/1.19)")
+    max_decel_mps2: float = F(0.76, lo=0.0, lo_open=True, hi=20.0,
+                              doc="m/s^2: sustained braking (ArduCopter stop 1 -> 0.1 m/s in 1.19 s: 0.9/1.19)")
 
 
 @dataclass(frozen=True)

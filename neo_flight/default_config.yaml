@@ -33,7 +33,7 @@ models:                  # never downloaded: paths to ONNX files you bring (see 
   depth_thread: false          # run the depth net in its own thread at its own rate (newest frame)
   detector_tile_px: 0          # tiled detection for small obstacles: tile side in frame px (0 = off)
   detector_tile_overlap: 0.25  # overlap of neighbouring tiles (fraction of the tile)
-  detector_tile_interval_s: 0.0  # tiles at most this often (0 = every frame); the whole frame runs every frame
+  detector_tile_interval_s: 0.0  # each tile once per this interval, spread over the frames (0 = all, every frame); the whole frame runs every frame
   vip_detector: vest     # vest: colour detector, needs no weights | detector: a VIP class of the detector
   vip_class: vip
   reid: null             # person re-identification ONNX (optional identity check)
@@ -99,7 +99,7 @@ filter:                  # VIP distance Kalman filter (constant velocity)
 
 vehicle:                 # the airframe's velocity response, for the stopping envelope (controllers/envelope.py)
   velocity_tau_s: 0.83   # s to 63 % of a velocity step (real ArduCopter SITL, speedup 1: 0.83 s)
-  max_decel_mps2: 1.5    # m/s^2 braking limit (ArduCopter stops 1 -> 0.1 m/s in 1.19 s: 2 x 0.9 / 1.19)
+  max_decel_mps2: 0.76   # m/s^2 sustained braking (ArduCopter stops 1 -> 0.1 m/s in 1.19 s: 0.9 / 1.19)
 
 perception:
   max_latency_s: 0.5     # s: an estimate older than this (capture to command) is not acted on: hold + cue
@@ -134,7 +134,7 @@ safety:
     hysteresis_m: 0.2
     enter_k: 2           # raise after k of the last n frames
     enter_n: 3
-    clear_m: 5           # clear after m frames without it
+    clear_frames: 5      # clear after this many frames without it (a count; old name clear_m still loads, deprecated)
     corridor_width_m: null  # optional path corridor; off-path obstacles are not cued imminent
     match_radius_m: 1.0
     method: neo          # which estimator places obstacles
@@ -168,7 +168,7 @@ safety:
     geofence_land_s: 10.0  # outside the geofence: hold, then land after this long
     takeoff_timeout_s: 30.0
     # leaving these modes after being in them is a pilot override (empty list: no mode check)
-    commanded_modes: [GUIDED, GUIDED_NOGPS, OFFBOARD, LAND, AUTO.LAND, TAKEOFF, AUTO.TAKEOFF]
+    commanded_modes: [GUIDED, GUIDED_NOGPS, OFFBOARD, LAND, AUTO.LAND, TAKEOFF, AUTO.TAKEOFF, AUTO.LOITER]  # PX4 hold / end of take-off
 
 link:
   kind: mavlink          # mavlink | tello
@@ -179,6 +179,7 @@ link:
   target_system: 1       # the vehicle's system id (PX4 SITL instance N: N+1); auto = the first vehicle heard
   heartbeat_timeout_s: 3.0
   command_expiry_s: 0.5  # a velocity command older than this is never re-sent
+  guided_timeout_s: 0.1  # firmware's hold on our last setpoint (GUID_TIMEOUT; PX4 COM_OF_LOSS_T >= 0.5), set at connect
   stream_hz: 10.0        # setpoint stream rate (>= 10 Hz)
   signing_key: null      # MAVLink 2 signing passphrase; never logged
   tlog: null             # path of a .tlog of every message
@@ -186,8 +187,27 @@ link:
   arm_timeout_s: 60.0
   tello_host: 192.168.10.1
   tello_command_port: 8889
-  tello_state_port: 8890
+  tello_state_port: 8890 # 0 = any free port
   tello_bind_host: 0.0.0.0
+  mavlink:               # the MAVLink link's protocol timers
+    telemetry_hz: 10.0   # rate asked of the autopilot for each telemetry message
+    command_timeout_s: 1.0     # wait for a COMMAND_ACK before sending again
+    command_retries: 3
+    mode_timeout_s: 3.0  # a mode change the heartbeat does not show within this long fails
+    arm_retry_interval_s: 1.0  # between arming attempts while pre-arm checks refuse
+    px4_prestream_s: 1.0 # PX4: zero setpoints this long before asking for OFFBOARD
+    startup_grace_s: 5.0 # after connect, a mode that falls back by itself is asked again
+    reconnect_backoff_max_s: 5.0  # longest wait between reconnect attempts
+  tello:                 # the Tello SDK link's timers (expiry, stream rate, state timeout: the keys above)
+    local_command_port: 0      # UDP port commands leave from (0 = any free port)
+    response_timeout_s: 1.0    # wait for a command's answer
+    retries: 3           # re-sends of an unanswered idempotent command
+    keepalive_s: 5.0     # `command` after this long without one (0 = never; < 15 s, the Tello's auto-land)
+    keepalive_window_s: 10.0   # keep-alives only while the mission called the link this recently
+    takeoff_timeout_s: 20.0
+    land_timeout_s: 20.0
+    evidence_s: 2.5      # time for the state to show an unanswered take-off or move started
+    motor_stop_s: 2.5    # motor timer stopped this long at zero height: it landed by itself
 
 recorder:
   out_dir: flights

@@ -25,9 +25,17 @@ def offset_band(
 ) -> tuple[float, float]:
     """Admissible h' (drone height minus VIP height) at horizontal distance d.
 
-    The head must be in view and at least the upper `visible_fraction` of the VIP:
-    d*tan(pitch - vfov/2) <= h' <= d*tan(pitch + vfov/2) - visible_fraction*vip_height
-    (pitch positive down). lo > hi means no height works at this distance.
+    The head must be in view and at least the upper `visible_fraction` of the VIP. With the camera pitched
+    beta below the horizon (positive down) and half the vertical FoV theta = vfov/2, a point h below the
+    camera at distance d is seen at atan(h / d) below the horizon, and is in view while
+    beta - theta <= atan(h / d) <= beta + theta. The head is h' below the camera, the lowest point that must
+    be seen (visible_fraction v of the VIP height H down from the head) h' + v H below it, so
+
+        d tan(beta - theta) <= h' <= d tan(beta + theta) - v H
+
+    lo > hi means no height works at this distance. Reference: the NeoARCADE paper's Eq. 1,
+    tan(f / 2) = h' / d (head on the FoV's edge), is the head-visibility edge of this band, the left one for
+    a level camera (beta = 0: |h'| = d tan theta); DESIGN.md "Control" states the band.
     """
     half = 0.5 * vfov_rad
     lo = d * math.tan(pitch_rad - half)

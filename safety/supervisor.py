@@ -27,69 +27,27 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
 from typing import Sequence
 
-from neo_flight.config import FollowConfig, PerceptionConfig, SupervisorConfig
+from neo_flight.config import FlightConfig, FollowConfig, PerceptionConfig, SupervisorConfig, checked_section
 from neo_flight.types import Hazard, Telemetry, VelocityCommand, VipTrack
 from safety.guard import ZERO_STATES as _ZERO_STATES  # noqa: F401 - kept importable from here
 from safety.guard import guard_command
+from safety.supervisor_types import (_FAILSAFES, ACTIONS, STATES, TAKEOFF_HYSTERESIS_M, Decision, StateTransition,
+                                     _Ctx, _horizontal_speed, _mode_key)
 
-__all__ = ["Supervisor", "Decision", "StateTransition", "STATES", "ACTIONS"]
+__all__ = ["Supervisor", "Decision", "StateTransition", "STATES", "ACTIONS", "TAKEOFF_HYSTERESIS_M"]
 
 log = logging.getLogger(__name__)
-
-STATES = ("preflight", "takeoff", "acquire", "follow", "hold", "land", "landed", "emergency")
-ACTIONS = ("none", "arm_takeoff", "follow", "hold", "land", "disarm", "release", "backoff")
-#: Preflight -> takeoff needs the VIP this much beyond d_min; takeoff aborts only below d_min itself,
-#: so a VIP standing near 2 m does not make takeoff and preflight (and their cues) flap.
-TAKEOFF_HYSTERESIS_M = 0.2
-#: Causes that are failsafes: logged as warnings.
-_FAILSAFES = {
-    "vip_coasting", "vip_stale", "vip_lost", "identity_ambiguous", "link_lost", "geofence", "battery_low",
-    "operator_stop", "acquire_timeout", "pilot_override", "disarmed", "takeoff_failed", "too_close",
-}
-
-
-@dataclass(frozen=True)
-class Decision:
-    """What the supervisor decided at time t, and why."""
-
-    state: str
-    previous_state: str
-    changed: bool
-    action: str
-    reason: str
-    t: float
-
-    @property
-    def cause(self) -> str:
-        """The reason's cause code (text before the first ':')."""
-        return self.reason.split(":", 1)[0]
-
-
-@dataclass(frozen=True)
-class StateTransition:
-    """One state change, with its reason and time."""
-
-    t: float
-    previous_state: str
-    state: str
-    reason: str
-
-    @property
-    def cause(self) -> str:
-        return self.reason.split(":", 1)[0]
-
 
 class Supervisor:
     """Mission state machine with failsafes and interlocks; `guard` filters every velocity command."""
 
     def __init__(self, config: SupervisorConfig | None = None, follow: FollowConfig | None = None,
                  perception: PerceptionConfig | None = None) -> None:
-        self.config = config or SupervisorConfig()
-        self.follow = follow or FollowConfig()
-        self.perception = perception or PerceptionConfig()
+        self.config = checked_section(config or SupervisorConfig(), "safety.supervisor")
+        self.follow = checked_section(follow or FollowConfig(), "follow")
+        self.perception = checked_section(perception or PerceptionConfig(), "perception")
         self._aborted_t = -math.inf  # last time a takeoff was called off (re-cue hold-off)
         self._modes = {_mode_key(m) for m in self.config.commanded_modes}
         self._state = "preflight"
@@ -105,6 +63,11 @@ class Supervisor:
         self._takeoff_t: float | None = None
         self._land_t: float | None = None
         self._disarm_ok = False
+
+    @classmethod
+    def from_config(cls, cfg: FlightConfig) -> "Supervisor":
+        """The supervisor of a flight: its `safety.supervisor`, `follow` and `perception` sections."""
+        return cls(cfg.safety.supervisor, cfg.follow, cfg.perception)
 
     # ------------------------------------------------------------------ public
     @property
@@ -329,7 +292,8 @@ class Supervisor:
         if tel is None:
             return None
         if tel.pilot_override:
-            return f"pilot_override: mode changed by someone else ({tel.mode}); stopped commanding"
+            said = f'; autopilot said "{tel.last_status_text}"' if tel.last_status_text else ""  # e.g. its failsafe
+            return f"pilot_override: mode changed by someone else ({tel.mode}){said}; stopped commanding"
         if self._modes and tel.mode:
             if _mode_key(tel.mode) in self._modes:
                 self._in_our_mode = True
@@ -422,32 +386,3 @@ class Supervisor:
         self.transitions.append(tr)
         level = logging.WARNING if tr.cause in _FAILSAFES else logging.INFO
         log.log(level, "supervisor %s -> %s at t=%.2f: %s", prev, state, t, reason)
-
-
-@dataclass(frozen=True)
-class _Ctx:
-    t: float
-    track: VipTrack | None
-    tel: Telemetry | None
-    hazards: Sequence[Hazard]
-    ambiguous: bool
-    home: Sequence[float]
-    link_silent: float
-    outside: str
-    #: Age of the newest estimate when it is too old to act on (None: fresh enough).
-    stale_age: float | None = None
-
-
-def _horizontal_speed(tel: Telemetry | None) -> float | None:
-    if tel is None:
-        return None
-    try:
-        s = math.hypot(tel.velocity[0], tel.velocity[1])
-    except (TypeError, IndexError):
-        return None
-    return s if math.isfinite(s) else None
-
-
-def _mode_key(mode: str) -> str:
-    """Mode names compared case-blind, with PX4's "AUTO.LAND" and "AUTO_LAND" the same."""
-    return str(mode).strip().upper().replace(".", "_")

@@ -11,15 +11,24 @@ one place for seconds. A track is therefore *confirmed* only when, over its life
   least as many frames as they disagreed (a box with nothing of its size behind it - Neo reads the
   ground under it, Geometric places it far away - is the usual false positive).
 
+A confirmed track must also keep being *supported*: at least one of its last `SUPPORT_FRAMES`
+observations scored `confirm_score` or had Neo and Geometric agree. A persistent false positive
+(a low-score box that stays at one place in the image, nothing of its size behind it) otherwise
+inherits a real object's confirmed track when that object passes through its box, and keeps it
+raised long after the object has gone.
+
 Detectors confuse bicycle with motorcycle and car with truck from frame to frame; a track keeps its
 identity across such a family (`class_family`) and reports its majority class.
 """
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
-__all__ = ["class_family", "TrackEvidence", "nearest_lateral"]
+__all__ = ["class_family", "TrackEvidence", "nearest_lateral", "SUPPORT_FRAMES"]
+
+#: Observations (about 1 s of perception results) over which a confirmed track needs support.
+SUPPORT_FRAMES = 20
 
 #: Classes a detector confuses with each other: one track across them.
 _FAMILIES = {
@@ -64,12 +73,14 @@ class TrackEvidence:
     disagree: int = 0
     classes: Counter = field(default_factory=Counter)
     confirmed: bool = False
+    recent: deque = field(default_factory=lambda: deque(maxlen=SUPPORT_FRAMES))
 
     def observe(self, class_name: str, score: float | None, consistent: bool | None) -> None:
         self.frames += 1
         self.classes[class_name] += 1
         if score is not None:
             self.best_score = max(self.best_score, float(score))
+        self.recent.append((score is not None and float(score) >= self.confirm_score) or consistent is True)
         if consistent is True:
             self.agree += 1
         elif consistent is False:
@@ -77,6 +88,11 @@ class TrackEvidence:
         if not self.confirmed:
             self.confirmed = (self.frames >= self.min_frames and self.best_score >= self.confirm_score
                               and self.agree >= self.disagree)
+
+    @property
+    def supported(self) -> bool:
+        """Confirmed, and supported by a confident or agreeing observation lately (module doc)."""
+        return self.confirmed and any(self.recent)
 
     @property
     def class_name(self) -> str:

@@ -6,10 +6,14 @@ the drone's (paper §2 assumption), i.e. +z, so for an obstacle at (x_o, z_o) an
 VIP at (x_v, z_v): `ahead = z_o - z_v`, `lateral = x_o - x_v` (positive right).
 
 Persistence: an obstacle is raised at a level after `enter_k` of its last `enter_n`
-frames reached that level, and lowered or cleared after `clear_m` consecutive frames
+frames reached that level, and lowered or cleared after `clear_frames` consecutive frames
 below it; hysteresis widens a band's outer edge for a hazard already in it. So one
 noisy frame neither raises nor clears a hazard, and a distance jittering across a
-band edge does not chatter.
+band edge does not chatter. Caution is raised only after `CAUTION_RUN_FRAMES` observations in a
+row, and not from nothing while the VIP's reference is unreliable (bending, sitting).
+
+The VIP's position is `safety.zone_reference.vip_reference` of the scene's VIP estimates; tracks,
+their identity and smoothing are `safety.zone_tracks`, their evidence `safety.zone_evidence`.
 
 VIP unseen: the last VIP position is kept for `vip_hold_s`; after that there is no
 reference to measure from, every hazard is cleared and no hazards are reported
@@ -23,12 +27,15 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
-from neo_flight.config import ZonesConfig
+from neo_flight.config import ZonesConfig, checked_section
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Hazard, ObjectEstimate
-from safety.zone_evidence import TrackEvidence, class_family, nearest_lateral
+from safety.zone_evidence import TrackEvidence, nearest_lateral
+from safety.zone_reference import vip_reference
+from safety.zone_tracks import ZoneTrack as _Track
+from safety.zone_tracks import match_tracks
 
-__all__ = ["HazardZones", "ZoneUpdate", "Transition", "classify", "TRANSITION_KINDS", "SIDES"]
+__all__ = ["HazardZones", "ZoneUpdate", "Transition", "classify", "TRANSITION_KINDS", "SIDES", "CAUTION_RUN_FRAMES"]
 
 log = logging.getLogger(__name__)
 
@@ -43,8 +50,13 @@ _SEVERITY = {None: 0, "caution": 1, "imminent": 2}
 _COAST_S = 0.5
 #: ... once its identity is established: seen on this many frames.
 _COAST_MIN_FRAMES = 5
-#: Weight of the newest frame in a track's smoothed position (~3 frames' memory, 0.1 s at 30 fps).
-_SMOOTH = 0.35
+#: A caution is raised only after this many observations in a row in the caution band (issue 14).
+#: Caution objects are 7-10 m from the camera, where the fused range errs by ~0.8 m a frame and
+#: its errors persist for seconds; a caution is advice, not an alarm, so it waits for the evidence.
+#: Imminent (k of n) is not delayed.
+#: Replayed over 15 realistic flights: wrong cues 8 -> 5, every caution episode still cued (12 of
+#: 39 within 0.5 s of its start against 16).
+CAUTION_RUN_FRAMES = 6
 
 
 def classify(distance_to_vip: float, bands: ZonesConfig | tuple[float, float] | None = None) -> str | None:
@@ -97,41 +109,15 @@ class ZoneUpdate:
     behind: int = 0
 
 
-@dataclass
-class _Track:
-    id: int
-    class_name: str
-    x: float
-    z: float
-    first_seen: float
-    last_seen: float
-    hist: deque
-    level: int = 0
-    below: int = 0
-    missed: int = 0
-    lateral: float = 0.0
-    ahead: float = 0.0
-    distance: float = 0.0
-    in_corridor: bool = True
-    side: str = "ahead"
-    box: tuple | None = None
-    #: Identity and confirmation evidence (safety.zone_evidence); None: always confirmed.
-    evidence: TrackEvidence | None = None
-    s_lat: float = 0.0
-    s_ahead: float = 0.0
-
-    @property
-    def confirmed(self) -> bool:
-        return self.evidence is None or self.evidence.confirmed
-
-
 class HazardZones:
     """Per-frame obstacle -> VIP bands with persistence, hysteresis and identity across frames."""
 
-    def __init__(self, config: ZonesConfig | None = None) -> None:
-        self.config = config or ZonesConfig()
+    def __init__(self, config: ZonesConfig | None = None, *, caution_run_frames: int = CAUTION_RUN_FRAMES) -> None:
+        self.config = checked_section(config or ZonesConfig(), "safety.zones")
         c = self.config
-        self._k, self._n, self._m = c.enter_k, c.enter_n, c.clear_m
+        self._k, self._n, self._m = c.enter_k, c.enter_n, c.clear_frames
+        self._caution_run = max(1, int(caution_run_frames))
+        self._reference_reliable = True
         self._hyst = c.hysteresis_m
         self._half_corridor = None if c.corridor_width_m is None else 0.5 * c.corridor_width_m
         # Obstacles farther than this from the VIP cannot reach a band within a frame: not tracked.
@@ -156,10 +142,15 @@ class HazardZones:
         self._vip_t = -math.inf
         self._current = []
 
-    def update(self, t: float, vip: ObjectEstimate | None, obstacles: Sequence[ObjectEstimate]) -> ZoneUpdate:
-        """Place the VIP and obstacles on the ground plane, band them, and report changes."""
+    def update(self, t: float, vip: ObjectEstimate | Sequence[ObjectEstimate] | None,
+               obstacles: Sequence[ObjectEstimate], vip_reliable: bool = True) -> ZoneUpdate:
+        """Place the VIP and obstacles on the ground plane, band them, and report changes.
+
+        `vip`: the scene's VIP estimates (the reference is chosen among them: safety.zone_reference),
+        or one estimate taken as it is; `vip_reliable`: the scene's `reference_reliable`."""
         self.stats["frames"] += 1
-        vip_xz = self._vip_position(t, vip)
+        vip_xz = self._vip_position(t, vip, vip_reliable)
+        self._reference_reliable = bool(vip_reliable)
         if vip_xz is None:
             self.stats["vip_unknown"] += 1
             transitions = self._clear_all(t)
@@ -167,7 +158,7 @@ class HazardZones:
             return ZoneUpdate(t, [], transitions, vip_known=False)
 
         points, dropped, behind = self._candidates(obstacles, vip_xz)
-        matched = self._match(points)
+        matched = match_tracks(self._tracks, points, self.config.match_radius_m)
         transitions: list[Transition] = []
         for tr in self._tracks:
             p = matched.get(tr.id)
@@ -182,7 +173,7 @@ class HazardZones:
                 tr.last_seen = t
                 tr.x, tr.z, tr.box = p[1], p[2], p[7]
                 self._evidence(tr, p)
-                raw = self._observe(tr, *self._smoothed(tr, p))
+                raw = self._observe(tr, *tr.smooth(p[3], p[4]))
             self._step_level(tr, raw, t, transitions)
         for p in points:
             if p[6] is None:  # unmatched: a new tentative track
@@ -190,7 +181,7 @@ class HazardZones:
                             evidence=TrackEvidence(self.config.confirm_score, self._k))
                 self._next_id += 1
                 self._evidence(tr, p)
-                raw = self._observe(tr, *self._smoothed(tr, p))
+                raw = self._observe(tr, *tr.smooth(p[3], p[4]))
                 self._tracks.append(tr)
                 self._step_level(tr, raw, t, transitions)
         # Drop tracks that are inactive and have not been seen for a whole persistence window.
@@ -204,11 +195,12 @@ class HazardZones:
         return ZoneUpdate(t, hazards, transitions, True, dropped, behind)
 
     # ------------------------------------------------------------------ steps
-    def _vip_position(self, t: float, vip: ObjectEstimate | None) -> tuple[float, float] | None:
+    def _vip_position(self, t: float, vip: ObjectEstimate | Sequence[ObjectEstimate] | None,
+                      reliable: bool = True) -> tuple[float, float] | None:
         if vip is not None:
-            x, _, z = vip.position
-            if math.isfinite(x) and math.isfinite(z):
-                self._vip = (float(x), float(z))
+            xz = vip_reference(vip, reliable=reliable)
+            if xz is not None:
+                self._vip = xz
                 self._vip_t = t
                 return self._vip
             self.stats["dropped"] += 1
@@ -251,49 +243,6 @@ class HazardZones:
                            est.detection.score, est.consistent])
         return points, dropped, behind
 
-    def _match(self, points: list) -> dict[int, list]:
-        """Greedy nearest matching of points to tracks of the same class on the ground plane."""
-        if not self._tracks or not points:
-            return {}
-        r = self.config.match_radius_m
-        pairs = []
-        for tr in self._tracks:
-            if tr.level > 0:
-                # A hazard missed for a few frames may have moved further (drone and VIP walk on).
-                radius = r * (1.0 + 0.5 * min(tr.missed, 2))
-            else:
-                # A tentative track needs a tight match: random one-frame clutter rarely lines up twice.
-                radius = 0.5 * r
-            r2 = radius * radius
-            fam = class_family(tr.class_name)
-            for j, p in enumerate(points):
-                if class_family(p[0]) != fam:
-                    continue
-                dx, dz = p[1] - tr.x, p[2] - tr.z
-                d2 = dx * dx + dz * dz
-                if d2 <= r2:
-                    pairs.append((d2, j, tr.id))
-        pairs.sort()
-        out: dict[int, list] = {}
-        for _, j, tid in pairs:
-            p = points[j]
-            if p[6] is not None or tid in out:
-                continue
-            p[6] = tid
-            out[tid] = p
-        return out
-
-    @staticmethod
-    def _smoothed(tr: _Track, p: list) -> tuple[float, float, float]:
-        """(lateral, ahead, distance) of the track, exponentially smoothed over frames (`_SMOOTH`):
-        per-frame depth noise would otherwise raise a band early on one low reading."""
-        if tr.evidence is None or tr.evidence.frames <= 1:
-            tr.s_lat, tr.s_ahead = p[3], p[4]
-        else:
-            tr.s_lat += _SMOOTH * (p[3] - tr.s_lat)
-            tr.s_ahead += _SMOOTH * (p[4] - tr.s_ahead)
-        return tr.s_lat, tr.s_ahead, math.hypot(tr.s_lat, tr.s_ahead)
-
     @staticmethod
     def _evidence(tr: _Track, p: list) -> None:
         if tr.evidence is not None:
@@ -329,14 +278,21 @@ class HazardZones:
         return raw
 
     def _step_level(self, tr: _Track, raw: int, t: float, out: list[Transition]) -> None:
+        if tr.level > 0 and not tr.supported:
+            raw = 0  # kept alive only by unsupported detections (a ghost in its box): let it clear
         tr.hist.append(raw)
+        tr.caution_run = tr.caution_run + 1 if raw >= 1 else 0
         hist = tr.hist
         up = 0
         if sum(1 for s in hist if s >= 2) >= self._k:
             up = 2
-        elif sum(1 for s in hist if s >= 1) >= self._k:
+        elif sum(1 for s in hist if s >= 1) >= self._k and tr.caution_run >= self._caution_run:
             up = 1
         old = tr.level
+        if up == 1 and old == 0 and not self._reference_reliable:
+            # the VIP bends or sits: the reference is Neo's (safety.zone_reference), ~20 % off, and a VIP
+            # who has stopped walks into nothing 5 m away; no new caution then (imminent still rises)
+            up = 0
         if up > old and not tr.confirmed:
             up = old  # not (yet) confirmed as a real object: never raised (safety.zone_evidence)
         if up > old:

@@ -8,12 +8,15 @@ from the moment the vehicle is ready, not from process start.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from typing import Any, Callable
 
+from neo_flight.app import wiring
 from neo_flight.config import LinkConfig
 from neo_flight.errors import LinkTimeout, ScenarioError
+from sim_sitl.firmware_battery import FirmwareBattery
 from sim_sitl.relay import LinkRelay
 
 __all__ = ["ExternalVehicle", "WAITING_FOR_POSITION", "MAX_LATE_FRACTION"]
@@ -33,9 +36,8 @@ class ExternalVehicle:
     """The link to an external autopilot and the anchoring of the simulated world to its pose."""
 
     def __init__(self, link_cfg: LinkConfig, *, url: str | None, autopilot: str | None, clock: Any,
-                 tlog: str | None, start: tuple[float, float, float], relay: bool = False) -> None:
-        from drivers.mavlink import MavlinkLink
-
+                 tlog: str | None, start: tuple[float, float, float], relay: bool = False,
+                 battery: tuple[float, float] | None = None) -> None:
         overrides: dict[str, Any] = {"clock": clock, "tlog": tlog if tlog else link_cfg.tlog}
         #: Between the link and the autopilot when the scenario has link faults (sim_sitl/relay.py).
         self.relay = LinkRelay(url or link_cfg.url, clock) if relay else None
@@ -45,7 +47,7 @@ class ExternalVehicle:
             overrides["url"] = url
         if autopilot:
             overrides["autopilot"] = autopilot
-        self.link = MavlinkLink.from_config(link_cfg, **overrides)
+        self.link = wiring.make_link(dataclasses.replace(link_cfg, kind="mavlink"), **overrides)
         self._clock = clock
         self._start = start
         self.origin: tuple[float, float, float] | None = None
@@ -54,6 +56,9 @@ class ExternalVehicle:
         self.frames = 0
         self.late_frames = 0
         self.worst_late_s = 0.0
+        #: (start %, reserve %) when the scenario has battery faults: sim_sitl/firmware_battery.py, set at anchoring.
+        self._battery_plan = battery
+        self.battery: FirmwareBattery | None = None
 
     @staticmethod
     def _valid(tel: Any) -> bool:
@@ -77,6 +82,7 @@ class ExternalVehicle:
                     self._anchor(tel)
                     self.waited_s = waited
                     log.info("autopilot position after %.1f s: world anchored", waited)
+                    self._start_battery()
                     return waited
             else:
                 since = None
@@ -89,6 +95,27 @@ class ExternalVehicle:
                 progress(WAITING_FOR_POSITION, waited)
             self._clock.sleep(0.1)
 
+    @staticmethod
+    def battery_plan(scenario: Any, cfg: Any) -> tuple[float, float] | None:
+        """(start %, reserve %) for a scenario with battery faults or a part-charged pack; None otherwise."""
+        if scenario.drone.battery_pct >= 100.0 and not any(f.kind == "battery_sag" for f in scenario.faults):
+            return None
+        return float(scenario.drone.battery_pct), float(cfg.safety.supervisor.battery_reserve_pct)
+
+    def _start_battery(self) -> None:
+        if self._battery_plan is None:
+            return
+        if self.link.autopilot != "ardupilot":
+            raise ScenarioError(f"battery faults on an external {self.link.autopilot} vehicle are not supported: "
+                                "they drive ArduPilot SITL's SIM_BATT_VOLTAGE (use ArduCopter SITL)")
+        self.battery = FirmwareBattery(self.link, *self._battery_plan)
+        self.battery.start()
+
+    def sag_battery(self, drop_pct: float) -> None:
+        """A scenario battery_sag step: the firmware's voltage sags (sim_sitl/firmware_battery.py)."""
+        if self.battery is not None:
+            self.battery.sag(drop_pct)
+
     def _anchor(self, tel: Any) -> None:
         """The autopilot's pose now is the scenario's start pose: remember where that was in its frame."""
         self.origin = (tel.position[0], tel.position[1], tel.yaw - self._start[2])
@@ -96,6 +123,8 @@ class ExternalVehicle:
     def pose(self) -> tuple[tuple[float, float, float], float]:
         """The drone's pose in the scenario's frame (anchored: the start pose is the first valid pose)."""
         tel = self.link.telemetry()
+        if self.battery is not None:
+            self.battery.service()
         if self.origin is None:
             if not self._valid(tel):
                 n0, e0, yaw0 = self._start
@@ -121,7 +150,8 @@ class ExternalVehicle:
     def clock_report(self) -> dict:
         clock = self._clock
         return {"rate": round(float(getattr(clock, "rate", 1.0)), 3), "late_frames": self.late_frames,
-                "worst_late_s": round(self.worst_late_s, 3), "waited_for_position_s": round(self.waited_s, 2)}
+                "worst_late_s": round(self.worst_late_s, 3), "waited_for_position_s": round(self.waited_s, 2),
+                **({"firmware_battery": self.battery.report()} if self.battery is not None else {})}
 
     def check_kept_up(self, frames: int | None = None) -> None:
         """Raise when too many frames were late against the autopilot's clock (see MAX_LATE_FRACTION)."""

@@ -11,6 +11,12 @@ landing. PX4's data-link-loss action (NAV_DLL_ACT) defaults to off, so no GCS fa
 Lockstep: call `step(dt)` (reads every waiting packet, steps the dynamics, sends what is due).
 Real time: `start()` runs the same step from a thread at `rate_hz`. Times inside (time-to-ready,
 guided timeout, GCS failsafe) are simulated seconds, counted by `step`, and every one is a parameter.
+
+Its parts, each a mixin on this class: commands and setpoints (mavlink_vehicle_commands), what a ground
+station asks on connect: parameters, AUTOPILOT_VERSION, missions (mavlink_vehicle_gcs, table in
+vehicle_params), behaviour over time (mavlink_vehicle_arducopter, mavlink_vehicle_px4), telemetry
+(mavlink_vehicle_telemetry), the firmware-like boot (vehicle_boot). It never imports drivers/, the code it
+tests: mode tables and message formats are its own (vehicle_modes, pymavlink, the MAVLink spec).
 """
 from __future__ import annotations
 
@@ -29,9 +35,13 @@ from sim_sitl.vehicle_modes import signing_key as signing_key_bytes  # noqa: E40
 from neo_flight.errors import InvalidInputError, LinkError  # noqa: E402
 from neo_flight.types import Clock, MonotonicClock  # noqa: E402
 from sim_sitl.dynamics import MulticopterModel, VehicleParams  # noqa: E402
+from sim_sitl.mavlink_vehicle_arducopter import ArduCopterBehaviour  # noqa: E402
+from sim_sitl.mavlink_vehicle_commands import VehicleCommands  # noqa: E402
+from sim_sitl.mavlink_vehicle_gcs import FULL_PACK_V, GroundStationAnswers  # noqa: E402
 from sim_sitl.mavlink_vehicle_px4 import Px4Behaviour  # noqa: E402
-from sim_sitl.mavlink_vehicle_telemetry import VehicleTelemetry  # noqa: E402
+from sim_sitl.mavlink_vehicle_telemetry import DEFAULT_RATES, VehicleTelemetry  # noqa: E402
 from sim_sitl.vehicle_boot import FirmwareBoot  # noqa: E402
+from sim_sitl.vehicle_params import params_for  # noqa: E402
 
 __all__ = ["MavlinkVehicle", "VehicleStats", "SUPPORTED_MODES", "PX4_SUPPORTED_MODES"]
 
@@ -47,11 +57,6 @@ _PX4_NEEDS_POSITION = set(PX4_SUPPORTED_MODES)
 #: What each role is called per flavour (the velocity mode, landing, return).
 _ROLE_NAMES = {"ardupilot": {"velocity": "GUIDED", "land": "LAND", "rtl": "RTL"},
                "px4": {"velocity": "OFFBOARD", "land": "AUTO.LAND", "rtl": "AUTO.RTL"}}
-#: Default telemetry rates before anybody asks, Hz (ArduPilot's SRx defaults are a few Hz).
-_DEFAULT_RATES = {
-    "ATTITUDE": 4.0, "LOCAL_POSITION_NED": 4.0, "GLOBAL_POSITION_INT": 4.0, "SYS_STATUS": 1.0,
-    "BATTERY_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0,
-}
 
 
 @dataclass
@@ -67,10 +72,15 @@ class VehicleStats:
     #: PX4 flavour: setpoints in a frame PX4 rejects (BODY_OFFSET_NED, ...).
     rejected_frame: int = 0
     dropped_blackout: int = 0
+    #: PARAM_REQUEST_READ / PARAM_SET of a name (or index) the vehicle does not have.
+    unknown_params: int = 0
+    #: PARAM_SET refused (read-only, outside the range, a value not implemented).
+    params_refused: int = 0
     commands: dict[str, int] = field(default_factory=dict)
 
 
-class MavlinkVehicle(Px4Behaviour, VehicleTelemetry, FirmwareBoot):
+class MavlinkVehicle(VehicleCommands, GroundStationAnswers, ArduCopterBehaviour, Px4Behaviour, VehicleTelemetry,
+                     FirmwareBoot):
     """ArduCopter-in-GUIDED look-alike over a real socket, with `MulticopterModel` dynamics."""
 
     def __init__(
@@ -104,48 +114,45 @@ class MavlinkVehicle(Px4Behaviour, VehicleTelemetry, FirmwareBoot):
         px4_takeoff_alt_m: float = 2.5,
         position_descent_mps: float = 0.5,
     ) -> None:
-        if not 1 <= system_id <= 255 or not 1 <= gcs_sysid <= 255:
-            raise InvalidInputError(f"system ids must be in 1..255, got {system_id} and {gcs_sysid}")
-        if autopilot not in ("ardupilot", "px4"):
-            raise InvalidInputError(f"autopilot must be 'ardupilot' or 'px4', got {autopilot!r}")
-        for pname, pval in (("offboard_loss_timeout", offboard_loss_timeout),
-                            ("offboard_arm_stream_s", offboard_arm_stream_s),
-                            ("px4_takeoff_alt_m", px4_takeoff_alt_m), ("position_descent_mps", position_descent_mps)):
-            if not (isinstance(pval, (int, float)) and math.isfinite(pval) and pval >= 0):
-                raise InvalidInputError(f"{pname} must be a non-negative number, got {pval!r}")
+        _check_args(system_id, gcs_sysid, autopilot, offboard_loss_timeout=offboard_loss_timeout,
+                    offboard_arm_stream_s=offboard_arm_stream_s, px4_takeoff_alt_m=px4_takeoff_alt_m,
+                    position_descent_mps=position_descent_mps)
         self.autopilot = autopilot
         self._modes = PX4_SUPPORTED_MODES if autopilot == "px4" else SUPPORTED_MODES
         self._needs_position = _PX4_NEEDS_POSITION if autopilot == "px4" else _NEEDS_POSITION
         self._roles = _ROLE_NAMES[autopilot]
+        self._params = params_for(autopilot)  # what a ground station reads and sets (vehicle_params)
         self.offboard_loss_timeout = float(offboard_loss_timeout)
         self.offboard_arm_stream_s = float(offboard_arm_stream_s)
-        self.px4_takeoff_alt_m = float(px4_takeoff_alt_m)
-        self.position_descent_mps = float(position_descent_mps)
-        self.url = url
-        self.system_id = system_id
-        self.component_id = component_id
+        self.px4_takeoff_alt_m, self.position_descent_mps = float(px4_takeoff_alt_m), float(position_descent_mps)
+        self.url, self.system_id, self.component_id = url, system_id, component_id
         self.time_to_ready = float(time_to_ready)
         self.firmware_boot, self.boot_end_s, self._boot_reset_done = bool(firmware_boot), float(boot_end_s), False
-        self.guided_timeout = float(guided_timeout)
-        self.gcs_timeout = float(gcs_timeout)
-        self.fs_gcs_enable = bool(fs_gcs_enable)
-        self.gcs_sysid = int(gcs_sysid)
+        self.guided_timeout, self.gcs_timeout = float(guided_timeout), float(gcs_timeout)
+        #: The GCS failsafe (FS_GCS_ENABLE): on or off, and the mode it switches to (LAND, or RTL).
+        self.fs_gcs_enable, self.fs_gcs_action, self.gcs_sysid = bool(fs_gcs_enable), "LAND", int(gcs_sysid)
         self.home_lat, self.home_lon, self.home_alt_m = float(home_lat), float(home_lon), float(home_alt_m)
-        self.rtl_alt_m = float(rtl_alt_m)
-        self.disarm_delay = float(disarm_delay)
+        self.rtl_alt_m, self.disarm_delay = float(rtl_alt_m), float(disarm_delay)
         self.land_disarm_s = float(land_disarm_s)
-        self.rate_hz = float(rate_hz)
-        self.heartbeat_period = 1.0 / float(heartbeat_hz)
+        self.rate_hz, self.heartbeat_period = float(rate_hz), 1.0 / float(heartbeat_hz)
+        self.sim_batt_voltage = FULL_PACK_V  # full-charge V (SIM_BATT_VOLTAGE): the reported voltage scales
         self.model = MulticopterModel(params)  # generic by default; ARDUCOPTER_SITL_PARAMS: the firmware's response
-        self.stats = VehicleStats()
-        self._clock = clock or MonotonicClock()
+        self.stats, self._clock = VehicleStats(), clock or MonotonicClock()
+        self._init_runtime()
+        self._conn = _open_connection(url, system_id, component_id, signing_key)
+        self._conn.mav.set_send_callback(self._on_sent)
+        if realtime:
+            self.start()
+
+    def _init_runtime(self) -> None:
+        """The state that changes while flying: mode, timers, setpoints, faults, stream schedule, history."""
         self._lock = threading.RLock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._closed = False
         self._t = 0.0
         # PX4 boots in Hold with no RC; ArduCopter in STABILIZE.
-        initial = "AUTO.LOITER" if autopilot == "px4" else "STABILIZE"
+        initial = "AUTO.LOITER" if self.autopilot == "px4" else "STABILIZE"
         self.custom_mode = self._modes[initial]
         # PX4 setpoint stream bookkeeping: when the current >= 2 Hz stream began, when OFFBOARD was entered.
         self._stream_start_t: float | None = None
@@ -162,22 +169,11 @@ class MavlinkVehicle(Px4Behaviour, VehicleTelemetry, FirmwareBoot):
         self._rtl_landing = False
         self._blackout_until = -math.inf
         self._loss: tuple[float, float, str, random.Random] | None = None
-        self._rates: dict[str, float] = dict(_DEFAULT_RATES)
+        self._rates: dict[str, float] = dict(DEFAULT_RATES)
         self._next_due: dict[str, float] = {}
         self._next_hb = 0.0
         self.status_texts: list[str] = []
         self.mode_history: list[tuple[float, str]] = [(0.0, initial)]
-        try:
-            self._conn = mavutil.mavlink_connection(url, source_system=system_id, source_component=component_id)
-        except Exception as exc:  # pymavlink raises OSError/ValueError for bad strings or busy ports
-            raise LinkError(f"simulated vehicle cannot open {url!r}: {exc}") from exc
-        self._conn.robust_parsing = True
-        self._conn.mav.robust_parsing = True
-        if signing_key is not None:
-            self._conn.setup_signing(signing_key_bytes(signing_key), sign_outgoing=True)
-        self._conn.mav.set_send_callback(self._on_sent)
-        if realtime:
-            self.start()
 
     # ------------------------------------------------------------------ properties
     @property
@@ -306,241 +302,6 @@ class MavlinkVehicle(Px4Behaviour, VehicleTelemetry, FirmwareBoot):
             self.stats.not_for_us += 1
         return ok
 
-    # ------------------------------------------------------------------ handlers
-    def _on_HEARTBEAT(self, msg: Any) -> None:
-        if msg.get_srcSystem() == self.gcs_sysid:
-            self._gcs_last = self._t
-            if self._gcs_failsafe:
-                self._gcs_failsafe = False
-                self._text("GCS Failsafe Cleared", mavlink.MAV_SEVERITY_INFO)
-
-    def _on_SET_MODE(self, msg: Any) -> None:
-        if msg.target_system not in (0, self.system_id):
-            self.stats.not_for_us += 1
-            return
-        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            self._request_mode(int(msg.custom_mode))  # SET_MODE gets no COMMAND_ACK
-
-    def _on_COMMAND_LONG(self, msg: Any) -> None:
-        if not self._for_us(msg):
-            return
-        cmd = msg.command
-        name = mavlink.enums["MAV_CMD"][cmd].name if cmd in mavlink.enums["MAV_CMD"] else str(cmd)
-        self.stats.commands[name] = self.stats.commands.get(name, 0) + 1
-        R = mavlink
-        if cmd == R.MAV_CMD_DO_SET_MODE:
-            number = int(msg.param2)
-            if self.autopilot == "px4":  # PX4: param2 main mode, param3 sub mode
-                number = (int(msg.param2) & 0xFF) << 16 | (int(msg.param3) & 0xFF) << 24
-            ok = self._request_mode(number) if int(msg.param1) & 1 else False
-            self._ack(msg, R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED)
-        elif cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._ack(msg, self._arm_disarm(msg.param1 >= 0.5, force=abs(msg.param2 - 21196) < 0.5))
-        elif cmd == R.MAV_CMD_NAV_TAKEOFF:
-            self._ack(msg, self._takeoff(msg.param7))
-        elif cmd == R.MAV_CMD_NAV_LAND:
-            self._enter_mode(self._roles["land"], reason="command")
-            self._ack(msg, R.MAV_RESULT_ACCEPTED)
-        elif cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            ok = self._enter_mode(self._roles["rtl"], reason="command")
-            self._ack(msg, R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED)
-        elif cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._ack(msg, self._set_interval(int(msg.param1), msg.param2))
-        else:
-            self._ack(msg, R.MAV_RESULT_UNSUPPORTED)
-
-    def _on_REQUEST_DATA_STREAM(self, msg: Any) -> None:
-        if not self._for_us(msg):
-            return
-        rate = float(msg.req_message_rate) if msg.start_stop else 0.0
-        for name in self._rates:
-            self._rates[name] = rate
-            self._next_due.pop(name, None)
-
-    def _on_SET_POSITION_TARGET_LOCAL_NED(self, msg: Any) -> None:
-        if not self._for_us(msg):
-            return
-        if self.autopilot == "px4" and not self._px4_setpoint_ok(msg):
-            return
-        if self.mode != self._roles["velocity"] or not self.model.state.armed:
-            self.stats.ignored_setpoints += 1  # ArduCopter ignores targets outside GUIDED
-            return
-        mask, frame = msg.type_mask, msg.coordinate_frame
-        pos_used = (mask & 0x7) != 0x7
-        vel_used = (mask & 0x38) != 0x38
-        yaw_used, rate_used = not mask & 0x400, not mask & 0x800
-        if frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
-                         mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED) or not (pos_used or vel_used):
-            self.stats.ignored_setpoints += 1
-            return
-        st = self.model.state
-        body = frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
-        c, s = math.cos(st.yaw), math.sin(st.yaw)
-
-        def to_ned(x: float, y: float) -> tuple[float, float]:
-            return (c * x - s * y, s * x + c * y) if body else (x, y)
-
-        vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate)
-        if not all(math.isfinite(v) for v in vals):
-            self.stats.ignored_setpoints += 1
-            return
-        self.stats.setpoints += 1
-        yaw_rate = msg.yaw_rate if rate_used else 0.0
-        self._yaw_target = (st.yaw + msg.yaw if body else msg.yaw) if yaw_used else None
-        if pos_used:
-            dn, de = to_ned(msg.x, msg.y)
-            if frame == mavlink.MAV_FRAME_LOCAL_NED:
-                n, e, d = dn, de, msg.z
-            else:  # offsets from where the vehicle is
-                n, e, d = st.position[0] + dn, st.position[1] + de, st.position[2] + msg.z
-            self._velocity_ned = None
-            self._last_setpoint_t = None  # position targets do not time out
-            self.model.set_position_target(n, e, d, self._yaw_target)
-            return
-        vn, ve = to_ned(msg.vx, msg.vy)
-        if self.autopilot == "ardupilot" and not yaw_used and not rate_used and math.hypot(vn, ve) > 0.3:
-            self._yaw_target = math.atan2(ve, vn)  # ArduCopter faces the direction of travel
-        self._velocity_ned = (vn, ve, msg.vz, yaw_rate)
-        self._last_setpoint_t = self._t
-
-    # ------------------------------------------------------------------ behaviour
-    def _request_mode(self, number: int) -> bool:
-        names = [n for n, v in self._modes.items() if v == number]
-        if not names:
-            self._text(f"Mode change to {mode_name(self.autopilot, number)} failed: unsupported")
-            return False
-        return self._enter_mode(names[0], reason="GCS")
-
-    def _enter_mode(self, name: str, reason: str) -> bool:
-        if name not in self._modes:
-            self._text(f"Mode change to {name} failed: unsupported")
-            return False
-        if name in self._needs_position and not self.ready and not self._booting():
-            self._text(f"Mode change to {name} failed: requires position")
-            return False
-        if self.custom_mode != self._modes[name]:
-            self.mode_history.append((self._t, name))
-        self.custom_mode = self._modes[name]
-        self._offboard_since = self._t if name == "OFFBOARD" else None
-        self._posctl_ne = None
-        self._velocity_ned = None
-        self._last_setpoint_t = None
-        self._yaw_target = None
-        self._rtl_landing = False
-        st = self.model.state
-        if name in ("LAND", "AUTO.LAND"):
-            self.model.land()
-        elif name in ("GUIDED", "LOITER", "BRAKE", "STABILIZE", "OFFBOARD", "AUTO.LOITER"):
-            self.model.hold()
-        elif name == "POSCTL":
-            self.model.hold()
-            self._posctl_ne = (st.position[0], st.position[1])
-        elif name == "AUTO.TAKEOFF":
-            if st.armed and st.on_ground:
-                self.model.takeoff(self.px4_takeoff_alt_m)
-            else:
-                self.model.hold()
-        elif name in ("RTL", "AUTO.RTL"):
-            alt = max(st.altitude, self.rtl_alt_m)
-            self.model.set_position_target(self.model.home[0], self.model.home[1], self.model.home[2] - alt)
-        log.info("vehicle mode %s (%s)", name, reason)
-        return True
-
-    def _arm_disarm(self, arm: bool, force: bool = False) -> int:
-        st = self.model.state
-        if not arm:
-            if not st.landed and not force:
-                self._text("Disarm: not landed")
-                return mavlink.MAV_RESULT_FAILED
-            self.model.disarm()
-            return mavlink.MAV_RESULT_ACCEPTED
-        if st.armed:
-            return mavlink.MAV_RESULT_ACCEPTED
-        if self.autopilot == "px4":
-            return self._px4_arm()
-        if not self.ready:
-            self._text("PreArm: Need Position Estimate")
-            return mavlink.MAV_RESULT_FAILED
-        if self.mode not in ("GUIDED", "LOITER"):
-            self._text("Arm: Mode not armable")
-            return mavlink.MAV_RESULT_FAILED
-        self.model.arm()
-        self._armed_idle_since = self._t
-        self._text("Arming motors", mavlink.MAV_SEVERITY_INFO)
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _takeoff(self, alt: float) -> int:
-        if self.autopilot == "px4":
-            return self._px4_takeoff(alt)
-        st = self.model.state
-        if self.mode != "GUIDED" or not st.armed:
-            self._text("Takeoff: needs GUIDED and armed")
-            return mavlink.MAV_RESULT_FAILED
-        if not math.isfinite(alt) or alt <= 0 or not st.on_ground:
-            return mavlink.MAV_RESULT_FAILED
-        self.model.takeoff(alt)
-        self._velocity_ned = None
-        self._last_setpoint_t = None
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _set_interval(self, msg_id: int, interval_us: float) -> int:
-        name = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else None
-        if name not in self._rates:
-            return mavlink.MAV_RESULT_UNSUPPORTED if name != "HEARTBEAT" else mavlink.MAV_RESULT_ACCEPTED
-        if interval_us < 0:
-            self._rates[name] = 0.0
-        elif interval_us == 0:
-            self._rates[name] = _DEFAULT_RATES[name]
-        else:
-            self._rates[name] = 1e6 / interval_us
-        self._next_due.pop(name, None)
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _behave(self) -> None:
-        if self.autopilot == "px4":
-            self._behave_px4()
-            return
-        st = self.model.state
-        mode = self.mode
-        # Guided timeout: a velocity target older than guided_timeout is dropped and the vehicle stops.
-        if mode == "GUIDED" and self._velocity_ned is not None:
-            if self._last_setpoint_t is not None and self._t - self._last_setpoint_t > self.guided_timeout:
-                self._velocity_ned = None
-                self.model.set_velocity_ned(0.0, 0.0, 0.0, 0.0)  # ArduCopter stops where it is
-            else:
-                vn, ve, vd, yr = self._velocity_ned
-                if self._yaw_target is not None:
-                    err = (self._yaw_target - st.yaw + math.pi) % (2 * math.pi) - math.pi
-                    yr = 2.0 * err
-                self.model.set_velocity_ned(vn, ve, vd, yr)
-        if mode == "RTL" and not self._rtl_landing and st.armed:
-            if math.hypot(st.position[0] - self.model.home[0], st.position[1] - self.model.home[1]) < 0.5:
-                self._rtl_landing = True
-                self.model.land()
-        # GCS failsafe: armed only once a ground station was heard (as ArduCopter).
-        if (self.fs_gcs_enable and st.armed and self._gcs_last is not None and not self._gcs_failsafe
-                and self._t - self._gcs_last > self.gcs_timeout):
-            self._gcs_failsafe = True
-            self._text("GCS Failsafe", mavlink.MAV_SEVERITY_CRITICAL)
-            if st.landed:
-                self.model.disarm()
-            else:
-                self._enter_mode("LAND", reason="GCS failsafe")
-        # Disarm after landing, and after sitting armed on the ground (ArduCopter's DISARM_DELAY).
-        if st.armed and st.landed and st.control == "idle":
-            if mode in ("LAND", "RTL") and (st.touchdown_speed > 0 or self._rtl_landing or mode == "LAND"):
-                if self._armed_idle_since is not None and self._t - self._armed_idle_since > self.land_disarm_s:
-                    self.model.disarm()
-                    self._text("Disarming motors", mavlink.MAV_SEVERITY_INFO)
-            elif self.disarm_delay > 0 and self._armed_idle_since is not None \
-                    and self._t - self._armed_idle_since > self.disarm_delay:
-                self.model.disarm()
-                self._text("Disarming motors (auto disarm)", mavlink.MAV_SEVERITY_INFO)
-        if st.armed and not st.on_ground:
-            self._armed_idle_since = None
-        elif st.armed and self._armed_idle_since is None:
-            self._armed_idle_since = self._t
-
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float) -> None:
         """One lockstep tick: read packets, apply behaviour, step dynamics by dt, send due telemetry."""
@@ -600,3 +361,28 @@ class MavlinkVehicle(Px4Behaviour, VehicleTelemetry, FirmwareBoot):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+
+def _check_args(system_id: int, gcs_sysid: int, autopilot: str, **non_negative: float) -> None:
+    """The constructor's checks: ids in 1..255, a known flavour, the PX4 timings non-negative numbers."""
+    if not 1 <= system_id <= 255 or not 1 <= gcs_sysid <= 255:
+        raise InvalidInputError(f"system ids must be in 1..255, got {system_id} and {gcs_sysid}")
+    if autopilot not in ("ardupilot", "px4"):
+        raise InvalidInputError(f"autopilot must be 'ardupilot' or 'px4', got {autopilot!r}")
+    for pname, pval in non_negative.items():
+        if not (isinstance(pval, (int, float)) and math.isfinite(pval) and pval >= 0):
+            raise InvalidInputError(f"{pname} must be a non-negative number, got {pval!r}")
+
+
+def _open_connection(url: str, system_id: int, component_id: int, signing_key: str | bytes | None) -> Any:
+    """The vehicle's pymavlink connection: robust parsing (garbage must not stop it), signing when keyed."""
+    try:
+        conn = mavutil.mavlink_connection(url, source_system=system_id, source_component=component_id)
+    except Exception as exc:  # pymavlink raises OSError/ValueError for bad strings or busy ports
+        raise LinkError(f"simulated vehicle cannot open {url!r}: {exc}") from exc
+    conn.robust_parsing = True
+    conn.mav.robust_parsing = True
+    if signing_key is not None:
+        conn.setup_signing(signing_key_bytes(signing_key), sign_outgoing=True)
+    return conn

@@ -5,6 +5,18 @@ import math
 
 from sim_sitl.vehicle_modes import mavlink
 
+#: Default telemetry rates before anybody asks, Hz (ArduPilot's SRx defaults are a few Hz).
+DEFAULT_RATES = {
+    "ATTITUDE": 4.0, "LOCAL_POSITION_NED": 4.0, "GLOBAL_POSITION_INT": 4.0, "SYS_STATUS": 1.0,
+    "BATTERY_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0,
+}
+#: Fully charged pack voltage at SIM_BATT_VOLTAGE's default, V (4S, 4.2 V a cell).
+FULL_PACK_V = 16.8
+#: SYS_STATUS sensors the simulated vehicle has and uses (MAV_SYS_STATUS_SENSOR), as ArduCopter reports them.
+_SENSORS = sum(getattr(mavlink, "MAV_SYS_STATUS_" + name) for name in ("SENSOR_3D_GYRO", "SENSOR_3D_ACCEL", "SENSOR_3D_MAG", "SENSOR_ABSOLUTE_PRESSURE", "SENSOR_GPS",
+              "SENSOR_ANGULAR_RATE_CONTROL", "SENSOR_ATTITUDE_STABILIZATION", "SENSOR_YAW_POSITION",
+              "SENSOR_Z_ALTITUDE_CONTROL", "SENSOR_XY_POSITION_CONTROL", "SENSOR_MOTOR_OUTPUTS", "AHRS",
+              "SENSOR_BATTERY", "PREARM_CHECK"))  # distinct bits: the sum is their OR
 #: WGS-84 equatorial radius, m (flat-earth conversion of NED offsets to latitude/longitude).
 _EARTH_R = 6378137.0
 
@@ -57,12 +69,17 @@ class VehicleTelemetry:
                    int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), hdg)
 
     def _battery(self) -> tuple[int, int]:
+        """(percent, pack mV): a 4S pack, 3.5-4.2 V a cell with the charge, scaled to SIM_BATT_VOLTAGE's full."""
         pct = self.model.state.battery_pct
-        return int(round(pct)), int((3.5 + 0.7 * pct / 100.0) * 4 * 1000)  # 4S pack voltage, mV
+        full = self.sim_batt_voltage / FULL_PACK_V  # 1.0 at the default
+        return int(round(pct)), int((3.5 + 0.7 * pct / 100.0) * 4 * full * 1000)
 
     def _send_sys_status(self) -> None:
         pct, mv = self._battery()
-        self._send("sys_status_send", 0, 0, 0, 0, mv, 1000 if self.model.state.armed else 50, pct, 0, 0, 0, 0, 0, 0)
+        # the prearm bit is healthy once armable; the geofence bit healthy = not breached (no fence is present)
+        health = _SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if self.ready else 0)
+        self._send("sys_status_send", _SENSORS, _SENSORS, health, 0, mv, 1000 if self.model.state.armed else 50,
+                   pct, 0, 0, 0, 0, 0, 0)
 
     def _send_battery_status(self) -> None:
         pct, mv = self._battery()

@@ -47,8 +47,8 @@ import numpy as np
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Box, CameraIntrinsics, Frame
 from sim_sitl.world import Body, LightingState, WorldState
-from sim_sitl.render_geometry import BodyGeometry, _body_axes, _corners
-from sim_sitl.render_zbuffer import NEAR as _NEAR, BodyRays, cast_part, part_rects
+from sim_sitl.render_geometry import BodyGeometry
+from sim_sitl.render_zbuffer import NEAR as _NEAR, BodyRays, cast_body, part_rects, project, rects_overlap, union_rect
 
 __all__ = ["DronePose", "GroundTruthObject", "RenderResult", "Renderer", "VEST_BGR", "body_parts"]
 
@@ -267,6 +267,7 @@ class Renderer:
 
         bodies = world_state.bodies()
         info = []
+        vest_rect: tuple[int, int, int, int] | None = None  # (r0, r1, c0, c1) covering every vest pixel drawn
         for idx, body in enumerate(bodies):
             parts = body_parts(body)
             # Corners of every part, world -> camera.
@@ -274,10 +275,8 @@ class Renderer:
             cam_c = (world_c - P) @ R.T
             full_box, rect = None, None
             if np.any(cam_c[:, 2] > _NEAR):
-                z = np.maximum(cam_c[:, 2], _NEAR)
-                u = K.fx * cam_c[:, 0] / z + K.cx
-                v = K.fy * cam_c[:, 1] / z + K.cy
-                x1, x2, y1, y2 = float(u.min()), float(u.max()), float(v.min()), float(v.max())
+                uv = project(cam_c, K)
+                (x1, y1), (x2, y2) = uv.min(axis=0).tolist(), uv.max(axis=0).tolist()
                 if x2 > x1 and y2 > y1:
                     full_box = Box(x1, y1, x2, y2)
             own_px, own_vest_px = 0, 0
@@ -285,6 +284,7 @@ class Renderer:
                 o_local = axes @ (P - C)  # camera centre in the body frame
                 M = axes @ R.T  # camera ray (x, y, 1) -> body-frame direction
                 prs = [(part, pr) for part, pr in zip(parts, part_rects(cam_c, len(parts), Kd)) if pr is not None]
+                casts: list = []
                 if prs:
                     # (r0, r1, c0, c1) covering every part's (c0, c1, r0, r1).
                     rect = (min(pr[2] for _, pr in prs), max(pr[3] for _, pr in prs),
@@ -292,11 +292,10 @@ class Renderer:
                     own = np.zeros((rect[1] - rect[0], rect[3] - rect[2]), dtype=bool)
                     own_vest = np.zeros_like(own) if body.vest is not None else None
                     rays = BodyRays(M, xs_all, ys_all, rect)
-                for part, (c0, c1, r0, r1) in prs:
-                    dz, vest_hit = cast_part(part, body, o_local, rays, rays.window(c0, c1, r0, r1))
-                    hit = np.isfinite(dz)
-                    if not hit.any():
-                        continue
+                    casts = cast_body([part for part, _ in prs], body, o_local, rays,
+                                      [rays.window(*pr) for _, pr in prs])
+                for (part, (c0, c1, r0, r1)), (hit, dz, vest_hit) in zip(prs, casts):
+                    # (a part that hits nothing changes nothing below: its dz is inf everywhere)
                     # Coverage is a union: parts of one body overlap in the image.
                     own[r0 - rect[0]:r1 - rect[0], c0 - rect[2]:c1 - rect[2]] |= hit
                     if vest_hit is not None and own_vest is not None:
@@ -306,7 +305,11 @@ class Renderer:
                     # masked copies into the z-buffer (what `a[closer] = b[closer]` does, without the gathers)
                     np.copyto(sub, dz, where=closer)
                     np.copyto(ids[r0:r1, c0:c1], np.int16(idx), where=closer)
-                    np.copyto(vest[r0:r1, c0:c1], vest_hit if vest_hit is not None else False, where=closer)
+                    if vest_hit is not None:
+                        np.copyto(vest[r0:r1, c0:c1], vest_hit, where=closer)
+                        vest_rect = union_rect(vest_rect, (r0, r1, c0, c1))
+                    elif rects_overlap(vest_rect, r0, r1, c0, c1):  # elsewhere the vest map is all False already
+                        np.copyto(vest[r0:r1, c0:c1], False, where=closer)
                 if prs:
                     own_px = int(own.sum())
                     own_vest_px = int(own_vest.sum()) if own_vest is not None else 0
@@ -406,71 +409,6 @@ class Renderer:
 
     # ---- RGB
     def _rgb(self, pose: DronePose, ws: WorldState, R, P, objects, bodies) -> np.ndarray:
-        K, Kh = self.intrinsics, self._half
-        light = ws.lighting
-        row_depth, row_ground, ground_t = self._rows(Kh, pose, light.backdrop_m, self.max_depth_m)
-        xs = (np.arange(Kh.width, dtype=np.float32) + 0.5 - Kh.cx) / Kh.fx
-        ys = ((np.arange(Kh.height, dtype=np.float32) + 0.5 - Kh.cy) / Kh.fy)
-        img = np.empty((Kh.height, Kh.width, 3), dtype=np.float32)
-        g_rows = np.flatnonzero(row_ground)
-        b_rows = np.flatnonzero(~row_ground)
-        if b_rows.size:
-            tex = self._backdrop_tex[b_rows]
-            amp = 0.5 * light.texture_contrast * 2.0
-            shade = (1.0 - amp + 2 * amp * tex)[..., None]
-            img[b_rows] = shade * np.asarray(light.backdrop_bgr, dtype=np.float32)
-            # The sky above the backdrop's top edge (4 m tall background).
-            alt = -float(P[2])
-            top_angle = math.atan2(4.0 - alt, light.backdrop_m)
-            sky = np.flatnonzero(np.arctan(ys) + pose.camera_pitch < -top_angle)
-            sky = np.intersect1d(sky, b_rows)
-            img[sky] = np.asarray(light.sky_bgr, dtype=np.float32)
-        if g_rows.size:
-            t = ground_t[g_rows].astype(np.float32)[:, None]
-            yy = ys[g_rows][:, None]
-            dn = R[0, 0] * xs[None, :] + (R[1, 0] * yy + R[2, 0])
-            de = R[0, 1] * xs[None, :] + (R[1, 1] * yy + R[2, 1])
-            n = P[0] + t * dn
-            e = P[1] + t * de
-            tile = 0.6
-            checker = (np.floor(n / tile) + np.floor(e / tile)) % 2.0
-            fade = np.exp(-t / 30.0)  # distant texture washes out
-            shade = 1.0 + light.texture_contrast * (2.0 * checker - 1.0) * fade
-            img[g_rows] = shade[..., None] * np.asarray(light.ground_bgr, dtype=np.float32)
-        small = np.clip(img, 0, 255).astype(np.uint8)
-        out = cv2.resize(small, (K.width, K.height), interpolation=cv2.INTER_LINEAR)
-        # Bodies far to near (painter's algorithm), each body's parts far to near.
-        order = sorted(range(len(bodies)), key=lambda i: -objects[i].center_distance)
-        for i in order:
-            body = bodies[i]
-            if objects[i].full_box is None or objects[i].full_box.clipped(K.width, K.height) is None:
-                continue
-            axes = _body_axes(body)
-            C = np.array([body.center[0], body.center[1], 0.0])
-            drawn = []
-            for part in body_parts(body):
-                cam = (C + _corners(part) @ axes - P) @ R.T
-                if np.any(cam[:, 2] <= _NEAR):
-                    continue
-                drawn.append((float(cam[:, 2].mean()), part, cam))
-                if part[8] and body.vest is not None:
-                    vp = (part[0], part[1], -0.5 * body.vest_width, 0.5 * body.vest_width, body.vest[0], body.vest[1],
-                          False, VEST_BGR, False)
-                    vcam = (C + _corners(vp) @ axes - P) @ R.T
-                    drawn.append((float(cam[:, 2].mean()) - 1e-3, vp, vcam))
-            for _, part, cam in sorted(drawn, key=lambda d: -d[0]):
-                u = K.fx * cam[:, 0] / cam[:, 2] + K.cx
-                v = K.fy * cam[:, 1] / cam[:, 2] + K.cy
-                pts = np.stack([u, v], axis=1)
-                if part[6]:
-                    cx_, cy_ = 0.5 * (u.min() + u.max()), 0.5 * (v.min() + v.max())
-                    ax = (max(1, int(0.5 * (u.max() - u.min()))), max(1, int(0.5 * (v.max() - v.min()))))
-                    th = max(2, int(0.25 * min(ax)))
-                    cv2.ellipse(out, (int(cx_), int(cy_)), ax, 0.0, 0.0, 360.0, part[7], th, cv2.LINE_AA)
-                    continue
-                hull = cv2.convexHull(pts.astype(np.float32)).astype(np.int32)
-                cv2.fillConvexPoly(out, hull, part[7], cv2.LINE_AA)
-        gain = light.brightness * np.asarray(light.tint, dtype=np.float64)
-        if not np.allclose(gain, 1.0):
-            out = cv2.transform(out, np.diag(gain))
-        return out
+        from sim_sitl.render_rgb import paint_rgb  # here: it imports this module's body parts
+
+        return paint_rgb(self, pose, ws, R, P, objects, bodies)

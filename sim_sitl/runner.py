@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from neo_flight.app import FollowMission
+from neo_flight.app import wiring
 from neo_flight.config import FlightConfig
 from neo_flight.errors import ScenarioError
 from neo_flight.geometry import camera_intrinsics
@@ -158,45 +159,35 @@ class SimRunner(TruthRecorder):
         sim_det, sim_depth = make_sim_perception(p, self.seed, self.opts.errors)  # issue 14: error profile
         if self.opts.perception == "sim":
             return sim_det, sim_det, sim_depth
-        from neo_flight.perception.vest import VestDetector
-
-        vest = VestDetector(self.cfg.vest)
+        # the real parts come from the wiring, as in a flight (neo_flight/app/wiring.py)
+        vest = wiring.make_vest_detector(self.cfg.vest)
         if self.opts.perception == "vest":
             return _NoVest(sim_det), vest, sim_depth
         m = self.cfg.models
         if not m.detector:
             raise ScenarioError("--perception onnx needs models.detector in the flight config (--config FILE)")
-        from neo_flight.perception.yolo import OnnxYoloDetector
-
-        det = OnnxYoloDetector(m.detector, conf=m.detector_conf, iou=m.detector_iou, providers=m.providers,
-                               threads=m.threads, layout=m.detector_layout,
-                               **({"input_size": m.detector_input_size} if m.detector_input_size else {}))
-        depth: Any = sim_depth
-        if m.depth:
-            from neo_flight.perception.depth import OnnxDepthModel
-
-            depth = OnnxDepthModel(m.depth, kind=m.depth_kind, min_depth=m.depth_min_m, max_depth=m.depth_max_m,
-                                   providers=m.providers, threads=m.threads)
-        return det, vest, depth
+        depth = wiring.make_depth_model(m)  # None without models.depth: the simulated depth model stands in
+        return wiring.make_detector(m), vest, (depth if depth is not None else sim_depth)
 
     def _make_vehicle_and_link(self, tlog: Path | None) -> None:
-        from drivers.mavlink import MavlinkLink
-
         n0, e0, yaw0 = self.scenario.drone_start()
         if self.opts.vehicle == "external":  # sim_sitl/external_vehicle.py: the link section, the anchoring
             self.external = ExternalVehicle(self.cfg.link, url=self.opts.link_url, autopilot=self.opts.autopilot,
                                             clock=self.clock, tlog=str(tlog) if tlog else None, start=(n0, e0, yaw0),
                                             relay=any(f.kind in ("link_blackout", "packet_loss")
-                                                      for f in self.scenario.faults))
+                                                      for f in self.scenario.faults),
+                                            battery=ExternalVehicle.battery_plan(self.scenario, self.cfg))
             self.link = self.external.link
             return
         if self.opts.vehicle == "tello":
-            from drivers.tello import TelloLink
             from sim_sitl.tello_vehicle import TelloVehicle
 
             self.vehicle = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=15.0)
             self._place_model(n0, e0, yaw0)
-            self.link = TelloLink("127.0.0.1", self.vehicle.command_port, 0, "127.0.0.1", clock=self.clock)
+            # the config's link section (timers, expiry) with the emulator's address
+            self.link = wiring.make_link(dataclasses.replace(
+                self.cfg.link, kind="tello", tello_host="127.0.0.1", tello_command_port=self.vehicle.command_port,
+                tello_state_port=0, tello_bind_host="127.0.0.1"), clock=self.clock)
             self.vehicle.state_port = self.link.state_port  # the emulator sends state to the link's port
             self.vehicle.start()
             self._origin = (0.0, 0.0, 0.0)
@@ -211,13 +202,14 @@ class SimRunner(TruthRecorder):
                                       time_to_ready=2.0, realtime=False, params=ARDUCOPTER_SITL_PARAMS,
                                       land_disarm_s=ARDUCOPTER_LAND_DISARM_S)
         self._place_model(n0, e0, yaw0)
+        link_cfg = dataclasses.replace(self.cfg.link, kind="mavlink")
+        url, tlog_path = f"udpout:127.0.0.1:{self.vehicle.port}", str(tlog) if tlog else None
         if realtime:
             self.vehicle.start()
-            self.link = MavlinkLink(f"udpout:127.0.0.1:{self.vehicle.port}", clock=self.clock,
-                                    tlog=str(tlog) if tlog else None)
+            self.link = wiring.make_link(link_cfg, url=url, clock=self.clock, tlog=tlog_path)
         else:
-            self.link = MavlinkLink(f"udpout:127.0.0.1:{self.vehicle.port}", clock=self.clock, lockstep=True,
-                                    idle=self._idle, tlog=str(tlog) if tlog else None)
+            self.link = wiring.make_link(link_cfg, url=url, clock=self.clock, lockstep=True, idle=self._idle,
+                                         tlog=tlog_path)
         self._origin = (0.0, 0.0, 0.0)
 
     def _place_model(self, n0: float, e0: float, yaw0: float) -> None:
@@ -280,13 +272,13 @@ class SimRunner(TruthRecorder):
             elif f.kind == "packet_loss" and first and hasattr(faulty, "inject_fault"):
                 faulty.inject_fault("packet_loss", f.duration_s or 0.0, rate=f.rate or 0.0,
                                           direction=f.direction, seed=self.seed + i)
-            elif f.kind == "battery_sag" and self.vehicle is not None:
+            elif f.kind == "battery_sag" and (self.vehicle is not None or self.external is not None):
                 dur = f.duration_s or 0.0
                 done = getattr(self, "_sag_done", {}).get(i, 0.0)
                 frac = 1.0 if dur <= 0 else min(1.0, (ts - f.start_s) / dur)
                 step = (f.drop_pct or 0.0) * frac - done
                 if step > 0:
-                    self.vehicle.model.sag_battery(step)
+                    (self.vehicle.model if self.vehicle is not None else self.external).sag_battery(step)
                     self.__dict__.setdefault("_sag_done", {})[i] = done + step
             elif f.kind == "wind_gust" and self.vehicle is not None:
                 ramp = max(f.ramp_s, 1e-6)
@@ -319,10 +311,9 @@ class SimRunner(TruthRecorder):
         calib = calibrate_in_sim(self.scenario.world, self.renderer,
                                  *make_sim_perception(self.scenario.perception, self.seed + 1000, self.opts.errors),
                                  estimation=self.cfg.estimation)
-        from neo_flight.pipeline import Perception
-
-        perception = Perception(self.cfg, detector=detector, vip_detector=vip_detector, depth_model=depth_model,
-                                intrinsics=self.intrinsics, calibration=calib, clock=self.clock)
+        perception = wiring.make_perception(self.cfg, detector=detector, vip_detector=vip_detector,
+                                            depth_model=depth_model, intrinsics=self.intrinsics, calibration=calib,
+                                            clock=self.clock)
         if not self.opts.realtime:  # real time has real delays; lockstep gets simulated ones (sim_sitl/latency.py)
             perception = with_latency(perception, self.clock, self.scenario.perception, self.seed, self.opts.latency)
         log_path = (out / "flight.jsonl") if out else Path(_tmpdir()) / "flight.jsonl"
@@ -341,10 +332,10 @@ class SimRunner(TruthRecorder):
             self.link.connect(timeout=20.0)
             if self.opts.vehicle == "external":  # before the mission: its timers count from vehicle-ready
                 self.external.wait_for_pose(EXTERNAL_POSITION_TIMEOUT_S, self._waiting_progress)
-            self.mission = FollowMission(self.cfg, perception=perception, link=self.link, clock=self.clock,
-                                         recorder=recorder, cue_sinks=sinks, lockstep=not self.opts.realtime,
-                                         truth_hook=self._truth, stop_input=self.opts.stop_input,
-                                         publisher=self.opts.publisher)
+            self.mission = wiring.make_mission(self.cfg, perception=perception, link=self.link, clock=self.clock,
+                                               recorder=recorder, cue_sinks=sinks, lockstep=not self.opts.realtime,
+                                               truth_hook=self._truth, stop_input=self.opts.stop_input,
+                                               publisher=self.opts.publisher)
             self.mission.exit_pump = None if self.opts.realtime else (lambda dt: self._advance_to(self.clock.now() + dt))
             self._loop(video)
         finally:

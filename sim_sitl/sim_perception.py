@@ -244,13 +244,15 @@ class SimDetector:
 
 
 def _apply_gain(disp: np.ndarray, bank: np.ndarray, noise: np.float32, vi: np.ndarray, f_vest: np.ndarray | None,
-                ci: np.ndarray | None, f_car: np.ndarray | None) -> None:
+                ci: np.ndarray | None, f_car: np.ndarray | None, may_overlap: bool = True) -> None:
     """disp *= gain, gain = 1 + noise * bank, then * f_vest at vi, then * f_car at ci (float32, in place).
 
     Without pixel noise (the realistic profile carries it in its own fields) the gain is exactly 1 except
     at the vest and car pixels, and multiplying by 1.0 changes nothing: those pixels are multiplied
-    directly, the same float32 products, unless a pixel is in both sets (then its gain is a product)."""
-    disjoint = f_vest is None or f_car is None or not np.isin(ci, vi, assume_unique=True).any()
+    directly, the same float32 products, unless a pixel is in both sets (then its gain is a product).
+    `may_overlap=False` says the caller knows vi and ci are disjoint (skips the set test)."""
+    disjoint = (f_vest is None or f_car is None or not may_overlap
+                or not np.isin(ci, vi, assume_unique=True).any())
     if noise == 0.0 and disjoint:
         flat = disp.reshape(-1)
         if f_vest is not None:
@@ -293,8 +295,19 @@ class SimDepthModel:
             bank.append(a * smooth + math.sqrt(1 - p.smooth_share) * iid)
         self._bank = bank
         self._glint = [np.abs(rng.standard_normal((h, w))).astype(np.float32) for _ in range(2)]
+        self._buf_disp = np.empty((h, w), dtype=np.float32)
+        self._scene_key: tuple | None = None
+        self._scene_val: SceneDepthParams | None = None
 
     def _scene(self, weights: Mapping[str, float]) -> SceneDepthParams:
+        # the lighting's weights change only while one scene blends into the next: the blend of the previous
+        # frame is kept (the same arithmetic on the same weights gives the same parameters)
+        key = tuple(weights.items())
+        if key != self._scene_key:
+            self._scene_key, self._scene_val = key, self._blend(weights)
+        return self._scene_val
+
+    def _blend(self, weights: Mapping[str, float]) -> SceneDepthParams:
         scenes = self.params.scenes
         acc = {"scale": 0.0, "shift": 0.0, "vest_bias": 0.0, "vest_spread": 0.0, "noise": 0.0}
         total = 0.0
@@ -331,8 +344,11 @@ class SimDepthModel:
         if vi.size:
             g = self._glint[int(self._rng.integers(2))]
             f_vest = 1.0 + sp.vest_bias + sp.vest_spread * g.reshape(-1)[vi]
-        reflective = [i for i, o in enumerate(truth.objects) if o.class_name == "car"]
-        if reflective:
+        objs = truth.objects
+        reflective = [i for i, o in enumerate(objs) if o.class_name == "car"]
+        # A body's `visible_px` counts its pixels in `ids` (the renderer's contract), so cars that show no pixel
+        # need no scan of the map; nearest-neighbour resizing cannot make pixels of a body that had none.
+        if reflective and any(objs[i].visible_px > 0 for i in reflective):
             # ids: -2 background, -1 ground, i >= 0 objects; one comparison per car (a lookup-table gather
             # over the whole map was a third of this function's time)
             car = ids == reflective[0]
@@ -342,10 +358,16 @@ class SimDepthModel:
             if ci.size:
                 g = self._glint[int(self._rng.integers(2))]
                 f_car = 1.0 + p.car_bias + p.car_spread * g.reshape(-1)[ci]
-        disp = np.divide(np.float32(sp.scale * drift * flicker), depth, dtype=np.float32)
-        _apply_gain(disp, self._bank[k], np.float32(sp.noise), vi, f_vest, ci, f_car)
+        blurred = p.blur_px > 1
+        # before the blur the map is a work buffer (the blur makes the new array that is returned)
+        buf = self._buf_disp if blurred and self._buf_disp.shape == depth.shape else None
+        disp = np.divide(np.float32(sp.scale * drift * flicker), depth, dtype=np.float32, out=buf)
+        # vest pixels belong to the body wearing the vest in `ids` (the renderer's contract): vest and car
+        # pixels can only overlap when a car wears a vest
+        _apply_gain(disp, self._bank[k], np.float32(sp.noise), vi, f_vest, ci, f_car,
+                    may_overlap=any(objs[i].hi_vis_vest for i in reflective))
         disp += np.float32(sp.shift)
-        if p.blur_px > 1:
+        if blurred:
             disp = cv2.blur(disp, (p.blur_px, p.blur_px))
         min_disp, max_disp = 1.0 / p.max_depth_m, 1.0 / p.min_depth_m
         disp -= np.float32(min_disp)

@@ -8,11 +8,8 @@ on `state_port`, from the command socket, as `key:value;` pairs ending in CRLF; 
 
 It lands by itself when no command came for `auto_land_s` (a Tello's 15 s safety landing) or when the
 battery is critical. `step(dt)` runs it in lockstep; `start()` runs it in real time on a thread.
-Every timer is a parameter so tests shorten it.
-
-Frames of the state: pitch/roll/yaw in degrees (yaw from the power-on heading, clockwise); vgx/vgy/vgz
-in dm/s in the power-on heading frame (x forward, y right, z down); h = height above take-off, cm;
-tof = distance to the floor, cm (10 on the ground); baro in m; agx/agy/agz specific force in 0.001 g.
+Every timer is a parameter so tests shorten it. The commands live in `tello_vehicle_commands`, the
+state packet (its frames and units) and the video in `tello_vehicle_state`.
 """
 from __future__ import annotations
 
@@ -22,20 +19,13 @@ import select
 import socket
 import threading
 from collections import deque
-from dataclasses import replace
-from typing import Callable
 
-import numpy as np
-
-from drivers.tello import (
-    STATE_SPEED_UNIT_M_S,
-    RcScale,
-    format_state,
-    rc_to_velocity,
-)
+from drivers.tello import RcScale
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Clock, MonotonicClock
-from sim_sitl.dynamics import GRAVITY, MulticopterModel, VehicleParams, VehicleState
+from sim_sitl.dynamics import MulticopterModel, VehicleParams, VehicleState
+from sim_sitl.tello_vehicle_commands import TelloCommands, _Pending
+from sim_sitl.tello_vehicle_state import FrameSource, TelloTelemetry, default_frame_source, wrap_angle
 
 __all__ = ["TelloVehicle", "TELLO_PARAMS", "serve", "default_frame_source"]
 
@@ -59,42 +49,8 @@ TELLO_PARAMS = VehicleParams(
     idle_drain_pct_s=0.01,
 )
 
-FrameSource = Callable[[float, VehicleState], "np.ndarray | None"]
 
-_MOVES = {"up": (0.0, 0.0, -1.0), "down": (0.0, 0.0, 1.0), "left": (0.0, -1.0, 0.0),
-          "right": (0.0, 1.0, 0.0), "forward": (1.0, 0.0, 0.0), "back": (-1.0, 0.0, 0.0)}
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def default_frame_source(width: int = 960, height: int = 720) -> FrameSource:
-    """A synthetic picture that moves with the vehicle's yaw and shows the time (no renderer needed)."""
-    xs = np.arange(width, dtype=np.float32)[None, :]
-    ys = np.arange(height, dtype=np.float32)[:, None]
-
-    def source(t: float, state: VehicleState) -> np.ndarray:
-        shift = state.yaw / (2 * math.pi) * width
-        img = np.empty((height, width, 3), np.uint8)
-        img[..., 0] = ((xs + shift) * 0.5 % 256).astype(np.uint8)
-        img[..., 1] = (ys * 0.35 % 256).astype(np.uint8)
-        img[..., 2] = int(t * 40) % 256
-        return img
-
-    return source
-
-
-class _Pending:
-    """A command answered when it finishes."""
-
-    def __init__(self, kind: str, addr: tuple[str, int], target: tuple | None = None) -> None:
-        self.kind = kind
-        self.addrs = [addr]
-        self.target = target
-
-
-class TelloVehicle:
+class TelloVehicle(TelloCommands, TelloTelemetry):
     """A simulated Tello. See the module docstring."""
 
     def __init__(
@@ -133,13 +89,7 @@ class TelloVehicle:
         self.critical_battery_pct = float(critical_battery_pct)
         self.tick_s = float(tick_s)
         self._clock = clock or MonotonicClock()
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.bind((host, int(command_port)))
-        except OSError:
-            self.sock.close()
-            raise
-        self.sock.setblocking(False)
+        self.sock = _bound_udp(host, int(command_port))
         self.host = host
         self.command_port = self.sock.getsockname()[1]
         #: Where the state goes: the client's IP on this port (settable, as the EDU `port` command does).
@@ -154,6 +104,10 @@ class TelloVehicle:
                       "video_frames": 0, "auto_lands": 0}
         #: The last 500 commands received, as (t, text).
         self.received: deque[tuple[float, str]] = deque(maxlen=500)
+        self._init_runtime()
+
+    def _init_runtime(self) -> None:
+        """The private bookkeeping: the pending command, timers, motion history, video, thread."""
         self._pending: _Pending | None = None
         self._last_cmd_t = 0.0
         self._next_state_t = 0.0
@@ -258,161 +212,6 @@ class TelloVehicle:
         self.events.append((self.t, text))
         log.info("tello vehicle t=%.2f: %s", self.t, text)
 
-    # ------------------------------------------------------------------ commands
-    def _handle(self, data: bytes, addr: tuple[str, int]) -> None:
-        try:
-            text = data.decode("ascii").strip()
-        except UnicodeDecodeError:
-            text = ""
-        if not text or not text.isprintable():
-            self.stats["malformed"] += 1
-            self._reply("error", addr)
-            return
-        words = text.split()
-        name, args = words[0].lower(), words[1:]
-        self.stats["commands"] += 1
-        self.received.append((self.t, text))
-        if name == "command":
-            self.sdk_mode = True
-            self.client = addr
-            self._last_cmd_t = self.t
-            self._reply("ok", addr)
-            return
-        if not self.sdk_mode:
-            self._reply("error", addr)
-            return
-        self.client = addr
-        self._last_cmd_t = self.t
-        if name == "rc":
-            self._rc(args)
-            return
-        if name == "emergency":
-            self.model.disarm()
-            self.phase = "falling" if not self.model.state.on_ground else "ground"
-            self._pending = None
-            self._event("emergency: motors stopped")
-            return
-        answer = self._command(name, args, addr)
-        if answer is not None:
-            self._reply(answer, addr)
-
-    def _rc(self, args: list[str]) -> None:
-        try:
-            sticks = [int(round(float(a))) for a in args]
-            if len(sticks) != 4 or any(abs(s) > 100 for s in sticks):
-                raise ValueError(args)
-        except ValueError:
-            self.stats["malformed"] += 1
-            return  # a Tello answers nothing to rc, not even to a bad one
-        self.stats["rc"] += 1
-        if self.phase != "flying":
-            return  # sticks do nothing on the ground, during take-off, landing or a move
-        vx, vy, vz, yr = rc_to_velocity(*sticks, scale=self.rc_scale)
-        self.model.set_velocity_body(vx, vy, vz, yr)
-
-    def _command(self, name: str, args: list[str], addr: tuple[str, int]) -> str | None:
-        st = self.model.state
-        if name.endswith("?"):
-            return self._read(name, st)
-        if name == "takeoff":
-            if self.flying:
-                if self._pending is not None and self._pending.kind == "takeoff":
-                    self._pending.addrs.append(addr)  # a repeat while climbing: answer both at the end
-                    return None
-                return "error Already flying"
-            if st.battery_pct < self.low_battery_pct:
-                return "error Not enough battery"
-            self.model.arm()
-            self.model.takeoff(self.takeoff_height_m)
-            self.phase = "takeoff"
-            self._pending = _Pending("takeoff", addr)
-            self._event("takeoff")
-            return None
-        if name == "land":
-            if not self.flying:
-                return "ok"  # already down: landing twice is landing
-            if self._pending is not None and self._pending.kind == "land":
-                self._pending.addrs.append(addr)
-                return None
-            self._begin_land("land")
-            self._pending = _Pending("land", addr)
-            return None
-        if name == "stop":
-            if self.phase in ("flying", "moving"):
-                self._pending = None
-                self.phase = "flying"
-                self.model.hold()
-            return "ok"
-        if name in ("streamon", "streamoff"):
-            self.streaming = name == "streamon"
-            return "ok"
-        if name == "speed":
-            v = _int_arg(args, 10, 100)
-            if v is None:
-                return "error"
-            self.speed_cm_s = v
-            self.model.params = replace(self.model.params, position_speed=v / 100.0)
-            return "ok"
-        if name == "port" and len(args) == 2:
-            sp, vp = _int_arg(args[:1], 1, 65535), _int_arg(args[1:], 1, 65535)
-            if sp is None or vp is None:
-                return "error"
-            self.state_port, self.video_port = sp, vp
-            return "ok"
-        if name in _MOVES or name in ("cw", "ccw"):
-            return self._move(name, args, addr, st)
-        if name in ("keepalive", "motoron", "motoroff", "mon", "moff", "setfps", "setbitrate",
-                    "setresolution", "downvision", "mdirection"):
-            return "ok"
-        return f"unknown command: {' '.join([name] + args)}"
-
-    def _move(self, name: str, args: list[str], addr: tuple[str, int], st: VehicleState) -> str | None:
-        if self.phase != "flying":
-            return "error Not joystick" if self.phase == "moving" else "error Motor stop"
-        if name in ("cw", "ccw"):
-            deg = _int_arg(args, 1, 3600)
-            if deg is None:
-                return "error"
-            yaw = st.yaw + math.radians(deg if name == "cw" else -deg)
-            self.model.set_position_target(*st.position, yaw=yaw)
-            self._pending = _Pending("turn", addr, target=(_wrap(yaw),))
-        else:
-            cm = _int_arg(args, 20, 500)
-            if cm is None:
-                return "error"
-            f, r, d = (c * cm / 100.0 for c in _MOVES[name])
-            cy, sy = math.cos(st.yaw), math.sin(st.yaw)
-            n, e, dd = st.position
-            target = (n + cy * f - sy * r, e + sy * f + cy * r, min(dd + d, st.ground_d))
-            self.model.set_position_target(*target)
-            self._pending = _Pending("move", addr, target=target)
-        self.phase = "moving"
-        return None
-
-    def _read(self, name: str, st: VehicleState) -> str:
-        alt_cm = max(0, int(round(st.altitude * 100)))
-        values = {
-            "battery?": str(int(st.battery_pct)),
-            "speed?": str(self.speed_cm_s),
-            "time?": str(int(self._motor_time)),
-            "height?": str(alt_cm),
-            "tof?": f"{self._tof_cm(st) * 10}mm",
-            "temp?": str(int(self._temps()[1])),
-            "baro?": f"{self._baro(st):.2f}",
-            "sdk?": "20",
-            "sn?": "0TQZEMU00000001",
-            "wifi?": "90",
-            "active?": "ok",
-            "attitude?": "pitch:{};roll:{};yaw:{};".format(*self._attitude_deg(st)),
-            "acceleration?": "agx:{:.2f};agy:{:.2f};agz:{:.2f};".format(*self._accel_mg(st)),
-        }
-        return values.get(name, f"unknown command: {name}")
-
-    def _begin_land(self, why: str) -> None:
-        self.model.land()
-        self.phase = "landing"
-        self._event(why)
-
     # ------------------------------------------------------------------ time passing
     def _after_step(self, dt: float, st: VehicleState) -> None:
         v = st.velocity
@@ -454,7 +253,7 @@ class TelloVehicle:
                 err = math.dist(st.position, p.target)
                 done = err < 0.05 and math.hypot(*st.velocity) < 0.1
             else:
-                done = abs(_wrap(p.target[0] - st.yaw)) < math.radians(2.0) and abs(st.yaw_rate) < 0.1
+                done = abs(wrap_angle(p.target[0] - st.yaw)) < math.radians(2.0) and abs(st.yaw_rate) < 0.1
             if done:
                 self.model.hold()
                 self.phase = "flying"
@@ -467,81 +266,16 @@ class TelloVehicle:
             for addr in p.addrs:
                 self._reply(answer, addr)
 
-    # ------------------------------------------------------------------ state and video
-    @staticmethod
-    def _tof_cm(st: VehicleState) -> int:
-        return int(round(st.altitude * 100)) + 10
-
-    def _temps(self) -> tuple[int, int]:
-        warm = min(25.0, self._motor_time / 20.0)
-        return int(58 + warm), int(60 + warm)
-
-    @staticmethod
-    def _baro(st: VehicleState) -> float:
-        return 100.0 + st.altitude
-
-    @staticmethod
-    def _attitude_deg(st: VehicleState) -> tuple[int, int, int]:
-        return (int(round(math.degrees(st.pitch))), int(round(math.degrees(st.roll))),
-                int(round(math.degrees(_wrap(st.yaw)))))
-
-    def _accel_mg(self, st: VehicleState) -> tuple[float, float, float]:
-        an, ae, ad = self._accel if not st.on_ground else (0.0, 0.0, 0.0)
-        cy, sy = math.cos(st.yaw), math.sin(st.yaw)
-        f = (cy * an + sy * ae, -sy * an + cy * ae, ad - GRAVITY)  # specific force, body-yaw frame
-        return tuple(1000.0 * c / GRAVITY for c in f)  # type: ignore[return-value]
-
-    def state_fields(self, st: VehicleState | None = None) -> dict[str, object]:
-        """The state packet's fields, in the order a Tello sends them."""
-        st = st or self.model.state
-        pitch, roll, yaw = self._attitude_deg(st)
-        templ, temph = self._temps()
-        ag = self._accel_mg(st)
-        unit = STATE_SPEED_UNIT_M_S
-        return {
-            "mid": -2, "x": -200, "y": -200, "z": -200, "mpry": (0, 0, 0),
-            "pitch": pitch, "roll": roll, "yaw": yaw,
-            "vgx": int(round(st.velocity[0] / unit)), "vgy": int(round(st.velocity[1] / unit)),
-            "vgz": int(round(st.velocity[2] / unit)),
-            "templ": templ, "temph": temph, "tof": self._tof_cm(st),
-            "h": max(0, int(round(st.altitude * 100))), "bat": int(st.battery_pct),
-            "baro": float(self._baro(st)), "time": int(self._motor_time),
-            "agx": ag[0], "agy": ag[1], "agz": ag[2],
-        }
-
-    def _send_state(self, st: VehicleState) -> None:
-        assert self.client is not None
-        try:
-            self.sock.sendto(format_state(self.state_fields(st)).encode("ascii"), (self.client[0], self.state_port))
-            self.stats["state_sent"] += 1
-        except OSError:
-            pass
-
-    def _send_frame(self, st: VehicleState) -> None:
-        assert self.client is not None and self.video_port
-        if self._video is None:
-            from sim_sitl.h264 import H264UdpSender
-
-            w, h = self.video_size
-            self._video = H264UdpSender((self.client[0], int(self.video_port)), w, h,
-                                        fps=1.0 / self.video_period, gop=30)
-            if self.frame_source is None:
-                self.frame_source = default_frame_source(w, h)
-        self._video.address = (self.client[0], int(self.video_port))
-        image = self.frame_source(self.t, st)
-        if image is not None:
-            self._video.send(image)
-            self.stats["video_frames"] += 1
-
-
-def _int_arg(args: list[str], lo: int, hi: int) -> int | None:
-    if len(args) != 1:
-        return None
+def _bound_udp(host: str, port: int) -> socket.socket:
+    """A non-blocking UDP socket bound to (host, port), closed again when the bind fails."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        v = int(args[0])
-    except ValueError:
-        return None
-    return v if lo <= v <= hi else None
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    sock.setblocking(False)
+    return sock
 
 
 def serve(host: str = "127.0.0.2", command_port: int = 8889, state_port: int = 8890,

@@ -180,6 +180,34 @@ class Gcs:
         del mark
         return False
 
+    def get_param(self, name: str, timeout: float = 5.0) -> float | None:
+        """PARAM_REQUEST_READ of `name`: the firmware's PARAM_VALUE, or None."""
+        mark = len(self.messages)
+        for _ in range(3):
+            self.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+            m = self.wait_for_since(mark, lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name, timeout / 3)
+            if m is not None:
+                return float(m.param_value)
+        return None
+
+    def wait_for_since(self, mark: int, pred: Callable[[Any], bool], timeout: float) -> Any | None:
+        """Like wait_for, counting only messages after index `mark`."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                new = self.messages[mark:]
+            for m in new:
+                if pred(m):
+                    return m
+            time.sleep(0.02)
+        return None
+
+    def stream(self, message: str, hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for `message` on this GCS's channel (autopilot clock)."""
+        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{message}")
+        self.conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id),
+                                        1e6 / hz, 0, 0, 0, 0, 0)
+
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)

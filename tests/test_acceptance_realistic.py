@@ -10,9 +10,11 @@ from __future__ import annotations
 import pytest
 
 from neo_flight.recorder import read_log
+from sim_sitl.cue_replay import replay_cues
 from sim_sitl.realistic.acceptance import SCENARIOS, misses, run_one, summarize
+from sim_sitl.rule_check import check_rule
 from sim_sitl.runner import RunOptions, SimRunner
-from sim_sitl.strict_cues import _matched_cues
+from sim_sitl.strict_cues import _matched_cues, strict_cue_metrics
 
 
 def test_short_realistic_flight_cues_only_real_objects(tmp_path):
@@ -27,6 +29,25 @@ def test_short_realistic_flight_cues_only_real_objects(tmp_path):
     strict = m["cues"]["strict"]
     assert strict["by_level"]["imminent"]["episodes"] >= 1
     assert strict["by_level"]["imminent"]["recall"] == 1.0  # the bicycle's imminent episode was cued
+    # the log replays the cue half of the flight exactly (sim_sitl/cue_replay.py: how issue 14 was tuned)
+    records = list(read_log(tmp_path / "flight.jsonl"))
+    said = [(c["t"], c["text"], c["level"]) for r in frames for c in r.get("cues") or []]
+    again = [(c["t"], c["text"], c["level"]) for r in replay_cues(records) if r.get("truth")
+             for c in r["cues"]]
+    assert again == said
+    assert strict_cue_metrics(replay_cues(records)) == strict
+
+
+def test_bend_onset_keeps_2m_on_the_true_distance():
+    """`adversarial` seed 2 (realistic), the bend's onset: the VIP stops walking to bend while the drone flies at
+    1.35 m/s and every source reads 10-60 % far at once (the vest box shrinks, Neo drifts). With the stopping
+    envelope braking at a peak 1.5 m/s^2 the firmware-like vehicle does not sustain, the true distance fell to
+    1.92-1.95 m; with the sustained 0.76 m/s^2 (neo_flight/config_timing.py) it keeps the 2 m rule."""
+    runner = SimRunner(RunOptions(scenario="adversarial", seed=2, duration=14.0, errors="realistic", plots=False))
+    m = runner.run()
+    rep = check_rule(runner.records, 2.0)
+    assert rep.true_min_m >= 2.0 and m["follow"]["min_vip_distance_m"] >= 2.0, rep.true_min_m
+    assert not rep.violations, rep.violations[:5]
 
 
 @pytest.fixture(scope="module")

@@ -236,3 +236,18 @@ def test_aplay_present_plays_the_tone(tmp_path, monkeypatch):
     wait_lines(log, 1)
     assert log.read_text().split() == ["-q", str(tmp_path / "tones" / "cue_caution.wav")]
     sink.close()
+
+
+def test_a_standing_hazard_is_repeated_only_inside_its_own_band():
+    # issue 14: the zones keep a caution hazard to 5.7 m by hysteresis; "six metres" said again is wrong
+    p = CuePolicy(CuesConfig(repeat_interval_s=4.0, min_gap_s=0.5), bands_m=(1.5, 5.5))
+    said = []
+    for i in range(120):
+        t = i * 0.1
+        d = 5.0 if t < 2.0 else 5.65  # inside the band when raised, in the hysteresis margin after
+        p.on_zones(t, upd(t, [hz(3, "caution", d)], raised=[3] if i == 0 else []))
+        said += drain(p, t)
+    assert [c.t for c in said] == [0.0]
+    # back inside the band: due again at once
+    p.on_zones(12.0, upd(12.0, [hz(3, "caution", 5.2)]))
+    assert [c.text for c in drain(p, 12.0)] == ["car ahead, five metres"]

@@ -13,6 +13,7 @@ from neo_flight.calibration_file import Calibration, RegressionCalibration
 from neo_flight.config import EstimationConfig, FilterConfig, FlightConfig
 from neo_flight.perception import tiny_graphs as tg
 from neo_flight.perception.depth import OnnxDepthModel
+from neo_flight.perception.vest import VestDetector
 from neo_flight.perception.yolo import OnnxYoloDetector
 from neo_flight.pipeline import Perception
 from neo_flight.types import CameraIntrinsics, Frame, VipMeasurement
@@ -34,7 +35,7 @@ def _perception(tmp_path, **models) -> Perception:
     depth = OnnxDepthModel(tg.save(tg.channel_mean_depth("monodepth2", size=(256, 80)), tmp_path / "m.onnx"))
     cfg = FlightConfig(estimation=EstimationConfig(neo_m=1.0, neo_s=0.0))
     cfg = dataclasses.replace(cfg, models=dataclasses.replace(cfg.models, **models))
-    return Perception(cfg, detector=det, depth_model=depth, intrinsics=INTR,
+    return Perception(cfg, detector=det, vip_detector=VestDetector(cfg.vest), depth_model=depth, intrinsics=INTR,
                       calibration=Calibration(regression=RegressionCalibration(0.0, -0.02, 0.0, 7.2)))
 
 

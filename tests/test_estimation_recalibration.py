@@ -126,3 +126,26 @@ def test_from_config_and_bad_parameters():
         Recalibrator(M, S, sc, d, window=0)
     with pytest.raises(InvalidInputError):
         Recalibrator(M, S, sc, d, tau=-0.1)
+
+
+def test_stale_depth_maps_are_gated_out_of_the_refit():
+    # issue 14: a depth map older than max_depth_age_s pairs a walked-on score with a current reference
+    sc, d = calib_set()
+    rec = Recalibrator(M, S, sc, d, max_depth_age_s=0.1)
+    m_scene, s_scene = scene_with_bias(0.8)
+    refits = 0
+    for i in range(int(20 * FPS)):
+        t = i / FPS
+        d_ref = 3.0 + 0.8 * np.sin(0.5 * t)
+        _, _, did = rec.update(t, (d_ref - s_scene) / m_scene, d_ref, depth_age_s=0.2)
+        refits += did
+    assert refits == 0 and rec.skipped_stale == int(20 * FPS) and rec.skipped == rec.skipped_stale
+    # the same frames with a fresh map do refit
+    fresh = Recalibrator(M, S, sc, d, max_depth_age_s=0.1)
+    for i in range(int(20 * FPS)):
+        t = i / FPS
+        d_ref = 3.0 + 0.8 * np.sin(0.5 * t)
+        fresh.update(t, (d_ref - s_scene) / m_scene, d_ref, depth_age_s=0.03)
+    assert fresh.recalibrations >= 1 and fresh.skipped_stale == 0
+    with pytest.raises(InvalidInputError):
+        Recalibrator(M, S, sc, d, max_depth_age_s=0.0)

@@ -122,7 +122,7 @@ def test_forward_when_far_backward_when_close_in_band():
     ctrl = FollowController(vfov_rad=VFOV)
     for k in range(60):
         far = ctrl.update(_track(k * DT, 3.8), 0.0, _tel(k * DT))
-    assert far.vx > 0.3 and far.reason == "follow"
+    assert far.vx > 0.3 and far.reason.startswith("follow")  # the stopping envelope may cap it at 3.8 m
     ctrl.reset()
     for k in range(60):
         near = ctrl.update(_track(k * DT, 2.3), 0.0, _tel(k * DT))
@@ -231,13 +231,13 @@ def test_coasting_grace_then_hold():
         ctrl.update(_track(k * DT, 3.8), 0.0, _tel(k * DT))
     t0 = 60 * DT
     within = ctrl.update(_track(t0, 3.8, status="coasting", age=0.6), 0.2, _tel(t0))
-    assert within.reason == "coasting: predict" and within.vx > 0.0
+    assert within.reason.startswith("coasting: predict") and within.vx > 0.0
     after = ctrl.update(_track(t0 + CFG.coast_grace_s + 0.05, 3.8, status="coasting", age=1.0), 0.2, _tel(t0))
     assert (after.vx, after.vy, after.vz, after.yaw_rate) == (0.0, 0.0, 0.0, 0.0)
     assert after.reason == "coasting: hold"
     # A track again: follows again.
     again = ctrl.update(_track(t0 + 1.0, 3.8), 0.0, _tel(t0 + 1.0))
-    assert again.reason == "follow"
+    assert again.reason.startswith("follow")
 
 
 def test_lost_holds_and_says_so():

@@ -173,7 +173,7 @@ def test_expired_command_sends_zero_then_stops(rig):
     rig.run(2.0)  # the mission loop hangs: no refresh
     assert link.stats.expired_commands == 1
     # Only the expiry period's resends plus the one zero setpoint went out: the stale one is not repeated.
-    assert link.stats.setpoints_sent - sent <= int(0.5 / 0.1) + 2
+    assert link.stats.setpoints_sent - sent <= int(0.5 / link.stream_period) + 2
     assert math.hypot(*veh.state.velocity[:2]) < 0.05
     # An already stale command is dropped, not sent.
     link.send_velocity(VelocityCommand(1.0, 0, 0, 0, t=rig.clock.now() - 1.0))
@@ -181,7 +181,7 @@ def test_expired_command_sends_zero_then_stops(rig):
 
 
 def test_guided_timeout_when_companion_silent():
-    r = Rig(vehicle_kw=dict(guided_timeout=0.5))
+    r = Rig(vehicle_kw=dict(guided_timeout=0.5), link_kw=dict(guided_timeout_s=0.5))  # the link sets GUID_TIMEOUT
     try:
         r.fly_up(2.0)
         # A companion that dies mid-flight: its last target was "forward", then silence.

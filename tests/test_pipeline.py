@@ -11,6 +11,7 @@ from neo_flight.calibration_file import Calibration, NeoCalibration, RegressionC
 from neo_flight.config import EstimationConfig, FlightConfig
 from neo_flight.perception import tiny_graphs as tg
 from neo_flight.perception.depth import OnnxDepthModel
+from neo_flight.perception.vest import VestDetector
 from neo_flight.perception.yolo import OnnxYoloDetector
 from neo_flight.pipeline import Perception
 from neo_flight.types import Box, CameraIntrinsics, DepthMap, Detection, Frame
@@ -97,7 +98,8 @@ def calibration(with_samples: bool = True) -> Calibration:
 
 
 def make(cal=None, **kw) -> Perception:
-    return Perception(FlightConfig(), detector=TruthDetector(), depth_model=TruthDepth(), intrinsics=INTR,
+    return Perception(FlightConfig(), detector=TruthDetector(), vip_detector=VestDetector(FlightConfig().vest),
+                      depth_model=TruthDepth(), intrinsics=INTR,
                       calibration=cal if cal is not None else calibration(), **kw)
 
 
@@ -205,7 +207,7 @@ def test_pipeline_through_real_onnx_graphs(tmp_path):
     img[200:400, 900:1100] = 255  # "car" for the bright-box graph
     img[300:510, 500:668] = YELLOW  # vest: 210 px tall -> 3 m through the pinhole
     cfg = FlightConfig(estimation=EstimationConfig(neo_m=1.0, neo_s=0.0))
-    p = Perception(cfg, detector=det, depth_model=depth, intrinsics=INTR,
+    p = Perception(cfg, detector=det, vip_detector=VestDetector(cfg.vest), depth_model=depth, intrinsics=INTR,
                    calibration=Calibration(regression=regression_cal()))
     s = p.process(Frame(img, 0.0, 0))
     geo = next(e for e in s.vip_estimates if e.method == "geometric")
@@ -242,7 +244,8 @@ def test_worker_newest_first_drops_counted_latency():
     clock = FixedLatencyClock()
     scene = Scene([(3.0, 640.0, True, False)], car=None)
     frames = [scene.frame(i / 30.0, i) for i in range(30)]
-    p = Perception(FlightConfig(), detector=SlowDetector(0.01), depth_model=TruthDepth(), intrinsics=INTR,
+    p = Perception(FlightConfig(), detector=SlowDetector(0.01), vip_detector=VestDetector(FlightConfig().vest),
+                   depth_model=TruthDepth(), intrinsics=INTR,
                    calibration=calibration(), clock=clock)
     seen = []
     try:

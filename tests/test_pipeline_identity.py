@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from neo_flight.config import EstimationConfig, FlightConfig, ModelsConfig
-from neo_flight.perception.vest import VEST_CLASS
+from neo_flight.perception.vest import VEST_CLASS, VestDetector
 from neo_flight.pipeline import _TRACK_TIMEOUT_S, Perception, _grown, unoccluded_part
 from neo_flight.types import Box, CameraIntrinsics, DepthMap, Detection, Frame
 
@@ -84,7 +84,8 @@ def _scaled(b: Box, s: float) -> Box:
 
 def _perception(street, reid_threshold: float | None = None) -> Perception:
     models = ModelsConfig() if reid_threshold is None else ModelsConfig(reid_threshold=reid_threshold)
-    return Perception(FlightConfig(models=models), detector=street["det"], reid=street["reid"])
+    cfg = FlightConfig(models=models)
+    return Perception(cfg, detector=street["det"], vip_detector=VestDetector(cfg.vest), reid=street["reid"])
 
 
 def test_enrolled_vip_chosen_among_two_vests_by_reid(street):

@@ -147,3 +147,74 @@ def test_second_vest_person_is_rendered_and_separable():
     assert o.vest_box.iou(res.vip().vest_box) == 0.0
     ranges = np.array(VestConfig().hsv_ranges)
     assert _vest_pixels_match(res.image, o.vest_box, ranges) > 0.9
+
+
+# ---------------------------------------------------------------------------- the z-buffer, bit for bit
+def _reference_zbuffer(r: Renderer, pose: DronePose, ws):
+    """The renderer's depth / ids / vest maps computed the plain way: every part on its own, over its own pixel
+    window, with the full per-pixel ray directions (no row/column sharing, no stacking of parts)."""
+    from sim_sitl.render import _rotation, body_parts
+    from sim_sitl.render_geometry import _body_axes, _corners
+    from sim_sitl.render_zbuffer import NEAR, part_rects
+
+    Kd, (Wd, Hd) = r.depth_intrinsics, r.depth_size
+    R, P = _rotation(pose), np.asarray(pose.position, dtype=float)
+    row_depth, row_ground, _ = Renderer._rows(Kd, pose, ws.lighting.backdrop_m, r.max_depth_m)
+    depth = np.broadcast_to(row_depth.astype(np.float32)[:, None], (Hd, Wd)).copy()
+    ids = np.broadcast_to(np.where(row_ground, -1, -2).astype(np.int16)[:, None], (Hd, Wd)).copy()
+    vest = np.zeros((Hd, Wd), dtype=bool)
+    xs = (np.arange(Wd, dtype=np.float64) + 0.5 - Kd.cx) / Kd.fx
+    ys = (np.arange(Hd, dtype=np.float64) + 0.5 - Kd.cy) / Kd.fy
+    for idx, body in enumerate(ws.bodies()):
+        parts, axes = body_parts(body), _body_axes(body)
+        C = np.array([body.center[0], body.center[1], 0.0])
+        cam = (C + np.concatenate([_corners(p) for p in parts]) @ axes - P) @ R.T
+        o, M = axes @ (P - C), axes @ R.T
+        for part, rect in zip(parts, part_rects(cam, len(parts), Kd)):
+            if rect is None:
+                continue
+            c0, c1, r0, r1 = rect
+            x, y = xs[None, c0:c1], ys[r0:r1, None]
+            d = [np.broadcast_to(M[k, 0] * x + (M[k, 1] * y + M[k, 2]), (r1 - r0, c1 - c0)) for k in range(3)]
+            d = [np.where(np.abs(dk) < 1e-12, 1e-12, dk) for dk in d]
+            t1 = [(part[2 * k] - o[k]) * (1.0 / d[k]) for k in range(3)]
+            t2 = [(part[2 * k + 1] - o[k]) * (1.0 / d[k]) for k in range(3)]
+            tmin = [np.minimum(a, b) for a, b in zip(t1, t2)]
+            tnear = np.maximum(np.maximum(tmin[0], tmin[1]), tmin[2])
+            tfar = np.minimum(np.minimum(*[np.maximum(a, b) for a, b in zip(t1[:2], t2[:2])]),
+                              np.maximum(t1[2], t2[2]))
+            hit = (tfar >= tnear) & (tnear > NEAR)
+            if part[6]:
+                ca, ch = 0.5 * (part[0] + part[1]), 0.5 * (part[4] + part[5])
+                rad = 0.5 * min(part[1] - part[0], part[5] - part[4])
+                pa, ph = o[0] + tnear * d[0] - ca, o[2] + tnear * d[2] - ch
+                rr = pa * pa + ph * ph
+                end_face = (tmin[0] >= tmin[1]) & (tmin[0] >= tmin[2])
+                hit &= np.where(end_face, np.abs(ph) <= rad, (rr <= rad * rad) & (rr >= (0.65 * rad) ** 2))
+            dz = np.where(hit, tnear, np.inf).astype(np.float32)
+            vh = np.zeros_like(hit)
+            if part[8] and body.vest is not None:
+                ph, pb = o[2] + tnear * d[2], o[1] + tnear * d[1]
+                vh = hit & (ph >= body.vest[0]) & (ph <= body.vest[1]) & (np.abs(pb) <= 0.5 * body.vest_width)
+            closer = dz < depth[r0:r1, c0:c1]
+            depth[r0:r1, c0:c1][closer] = dz[closer]
+            ids[r0:r1, c0:c1][closer] = idx
+            vest[r0:r1, c0:c1][closer] = vh[closer]
+    return depth, ids, vest
+
+
+@pytest.mark.parametrize("pitch", [0.0, 0.12])
+def test_zbuffer_is_the_plain_per_part_slab_test_bit_for_bit(pitch):
+    """The renderer shares ray directions between parts and stacks the parts' slab tests; the maps must be the
+    ones of the plain computation exactly (wheels, a vest, occlusion, a tilted camera)."""
+    obstacles = [ObstacleSpec(id=i, kind=k, position=pos, yaw_deg=yaw) for i, k, pos, yaw in (
+        ("bicycle1", "bicycle", [2.5, 0.9], 0.0), ("car1", "car", [7.0, -2.0], 20.0),
+        ("scooter1", "scooter", [4.0, -0.8], 90.0), ("by1", "bystander", [5.0, 0.4], 0.0))]
+    ws = _scene(obstacles)
+    r = Renderer(K, (640, 192))
+    for pos, yaw in [((-3.2, 0.0, -1.5), 0.0), ((-2.0, 1.5, -1.2), -0.3), ((-4.0, -1.0, -2.0), 0.25)]:
+        pose = DronePose(pos, yaw, pitch)
+        res = r.render(0.0, pose, ws)
+        depth, ids, vest = _reference_zbuffer(r, pose, ws)
+        assert (res.ids >= 0).sum() > 2000 and vest.any() and len(set(res.ids[res.ids >= 0].tolist())) >= 4
+        assert np.array_equal(res.depth, depth) and np.array_equal(res.ids, ids) and np.array_equal(res.vest_mask, vest)

@@ -23,6 +23,7 @@ from sim_sitl.external_vehicle import WAITING_FOR_POSITION, ExternalVehicle
 from sitl_rig import ArduCopterSitl, Gcs, need_arducopter
 
 SPEEDUP = 5.0
+FIXTURE_GUIDED_TIMEOUT_S = 0.5
 
 
 def wait(pred, timeout: float, step: float = 0.02) -> bool:
@@ -78,8 +79,11 @@ def fc(tmp_path_factory):
     link = None
     try:
         sitl.start()
+        # GUID_TIMEOUT is on the firmware's clock: 0.5 s there is 0.1 s of this wall-clock link's time, which
+        # its scaled 50 Hz stream keeps; the 0.1 s default would be 0.02 s wall (the mission runs on the
+        # autopilot's clock instead: tests/test_sitl_mission.py).
         link = MavlinkLink(sitl.url(0), stream_hz=10.0 * SPEEDUP, command_expiry=0.5 / SPEEDUP,
-                           startup_grace=15.0 / SPEEDUP + 2.0)
+                           startup_grace=15.0 / SPEEDUP + 2.0, guided_timeout_s=FIXTURE_GUIDED_TIMEOUT_S)
         link.connect(timeout=20.0)
         yield sitl, link
     finally:
@@ -170,8 +174,11 @@ def test_link_expiry_sends_zero_and_the_drone_stops(fc):
 
 
 def test_hung_mission_guided_timeout_stops_the_drone(fc):
-    """A process that hangs sends nothing at all: the firmware's own GUIDED timeout (3 s) stops the drone."""
+    """A process that hangs sends nothing at all: the firmware's own GUIDED timeout stops the drone. The
+    link set it at connect (GUID_TIMEOUT = guided_timeout_s, here 0.5 s; the firmware's default is 3 s)."""
     sitl, link = fc
+    hold = link.setpoint_hold_s
+    assert hold == pytest.approx(FIXTURE_GUIDED_TIMEOUT_S, abs=1e-3), "the firmware confirmed it"
     airborne(link)
     other = Gcs(sitl.url(2), heartbeat_hz=2.0 * SPEEDUP)  # a second sender on SERIAL2 plays the mission
     try:
@@ -189,10 +196,11 @@ def test_hung_mission_guided_timeout_stops_the_drone(fc):
             time.sleep(0.02)
     finally:
         other.close()
-    moving = [t for t, s in trace if s > 0.5]
+    moving = [t for t, s in trace if s > 0.9]
     stopped = [t for t, s in trace if s < 0.05]
-    assert moving and max(moving) > 2.0, "the drone kept the setpoint until GUIDED's timeout"
-    assert stopped and min(stopped) < 7.0, f"GUIDED's timeout stopped the drone: {trace[-5:]}"
+    # Held the setpoint only until our timeout, then the firmware's stop (about 1.2 s from 1 m/s to < 0.1).
+    assert moving and max(moving) < hold + 0.6, f"kept 1 m/s past GUID_TIMEOUT: {trace[:20]}"
+    assert stopped and min(stopped) < hold + 3.0, f"GUIDED's timeout stopped the drone: {trace[-5:]}"
     assert link.telemetry().mode == "GUIDED" and not link.telemetry().pilot_override
 
 

@@ -91,8 +91,10 @@ def test_wrong_key_gets_a_clear_error(signed_sitl):
 
 def test_right_key_flies(signed_sitl):
     sitl, _ = signed_sitl
+    # GUID_TIMEOUT 0.5 firmware-seconds: this wall-clock link's scaled stream (10 Hz on the firmware's clock)
+    # cannot keep three setpoints inside the 0.1 s default at speedup 5 (see test_sitl_arducopter's fixture).
     link = MavlinkLink(sitl.url(1), signing_key=KEY, stream_hz=10.0 * SPEEDUP, command_expiry=0.5 / SPEEDUP,
-                       startup_grace=5.0)
+                       startup_grace=5.0, guided_timeout_s=0.5)
     try:
         link.connect(timeout=10.0)
         link.arm(timeout=60.0)

@@ -66,3 +66,13 @@ def test_an_autopilot_reboot_continues_the_clock():
     assert after >= before
     f.step(1.0, 1.0)
     assert clock.now() == pytest.approx(after + 1.0, rel=0.05)
+
+
+def test_sim_says_an_external_run_is_on_the_autopilots_clock_not_lockstep():
+    import argparse
+
+    from neo_flight.app.commands.sim import _clock_words
+
+    assert _clock_words(argparse.Namespace(vehicle="external", realtime=False)) == "on the autopilot's clock"
+    assert _clock_words(argparse.Namespace(vehicle="builtin", realtime=False)) == "lockstep"
+    assert _clock_words(argparse.Namespace(vehicle="builtin", realtime=True)) == "real time"

@@ -11,6 +11,7 @@ import time
 import pytest
 
 from drivers.mavlink import MavlinkLink
+from drivers.mavlink_params import PX4_MIN_HOLD_S
 from neo_flight.types import VelocityCommand
 from sitl_rig import Px4Sitl, need_px4, wait as _wait
 
@@ -51,6 +52,11 @@ def test_px4_binds_its_system_id_and_learns_px4(px4):
     assert link.autopilot == "px4" and link.target_system == sitl.system_id == 6
     assert link.telemetry().link_ok and not link.telemetry().armed
     assert link._keeper.peer is not None  # udpin: replies go to PX4's address only
+    # The link set PX4's offboard-loss timeout (drivers/mavlink_params.py: at least 0.5 s on PX4, whose
+    # expiry is a failsafe) and PX4 confirmed it; the stopping envelope counts that value.
+    assert wait(lambda: link.setpoint_hold_s is not None, 10.0), link._hold_state
+    assert link.setpoint_hold_s == pytest.approx(PX4_MIN_HOLD_S, abs=1e-3)
+    assert link.read_param("COM_OF_LOSS_T") == pytest.approx(PX4_MIN_HOLD_S, abs=1e-3)
 
 
 @pytest.mark.long
@@ -73,7 +79,8 @@ def test_px4_takeoff_offboard_velocity_and_hold_never_lapses(px4):
 
 @pytest.mark.long
 def test_px4_offboard_loss_is_the_firmwares_failsafe(px4):
-    """The companion dies in OFFBOARD: PX4 leaves OFFBOARD by itself within its 1 s timeout (+ margin)."""
+    """The companion dies in OFFBOARD: PX4 leaves OFFBOARD by itself within its timeout (COM_OF_LOSS_T, which
+    the link set to 0.5 s; PX4's default is 1 s) plus margin."""
     sitl, link = px4
     if not link.telemetry().armed:
         link.arm(timeout=60.0)

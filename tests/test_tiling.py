@@ -115,13 +115,71 @@ def test_tiles_find_more_small_people_than_the_whole_frame(fastestdet):
     assert counts["tiled"] >= 2 * max(counts["whole"], 1), counts  # measured here: 0/15 whole, 9/15 tiled
 
 
+class _Counting:
+    """The real detector, counting its calls (one per whole frame or tile)."""
+
+    def __init__(self, det) -> None:
+        self.det, self.calls = det, 0
+
+    def __getattr__(self, name):
+        return getattr(self.__dict__["det"], name)
+
+    def detect(self, image):
+        self.calls += 1
+        return self.det.detect(image)
+
+
 @needs
-def test_tiles_at_their_own_rate_whole_frame_every_frame(fastestdet):
+def test_tiles_spread_over_their_interval_whole_frame_every_frame(fastestdet):
     img = cv2.imread(str(STREET))
-    tiled = TiledDetector(fastestdet, tile_px=256, interval_s=0.2)
-    ran = []
-    for i in range(8):
+    n_tiles = len(tile_grid(img.shape[1], img.shape[0], 256, 0.25))
+    counting = _Counting(fastestdet)
+    tiled = TiledDetector(counting, tile_px=256, interval_s=0.2)
+    per_frame = []
+    for i in range(13):  # 30 frames/s: a 0.2 s interval spans 6 frames
+        before = counting.calls
         tiled.detect(Frame(img, i / 30.0, i))
-        ran.append(tiled.tiled_last)
-        assert tiled.last_timings["inference"] > 0  # the whole frame, every frame
-    assert ran == [True, False, False, False, False, False, True, False]
+        per_frame.append(counting.calls - before - 1)  # the whole frame runs every frame
+        assert per_frame[-1] == tiled.tiles_last and tiled.last_timings["inference"] > 0
+    assert per_frame[0] == n_tiles  # the first frame fills every tile
+    # then each tile once per 0.2 s, in even shares: no frame pays for the whole grid
+    assert sum(per_frame[1:7]) == n_tiles and sum(per_frame[7:13]) == n_tiles
+    assert max(per_frame[1:]) <= -(-n_tiles // 6)
+    assert TiledDetector(fastestdet, tile_px=256).detect(img)  # a bare image: every tile, every call
+    # frames slower than 10 Hz earn no more tiles than a 10 Hz frame: a slow CPU slows the tiles, not the VIP
+    slow = TiledDetector(fastestdet, tile_px=256, interval_s=0.2)
+    runs = []
+    for i in range(6):
+        slow.detect(Frame(img, i * 0.5, i))
+        runs.append(slow.tiles_last)
+    assert runs[0] == n_tiles and all(r <= -(-n_tiles // 2) for r in runs[1:]) and sum(runs[1:]) >= 2 * n_tiles
+
+
+@needs
+def test_kept_tile_detections_fill_in_and_never_replace_fresh_ones(fastestdet):
+    img = cv2.imread(str(STREET))
+    every = TiledDetector(fastestdet, tile_px=256)
+    spread = TiledDetector(fastestdet, tile_px=256, interval_s=1.0)
+    key = lambda ds: sorted((d.class_name, round(d.box.x1, 3), round(d.box.y1, 3), round(d.score, 6)) for d in ds)
+    first = spread.detect(Frame(img, 0.0, 0))
+    assert key(first) == key(every.detect(Frame(img, 0.0, 0)))  # a full pass merges as running every tile
+    # the next frame runs few tiles; the others' detections are kept, so the same image gives the same
+    # objects (where the whole frame also finds one, its fresh box is the one given)
+    nxt = spread.detect(Frame(img, 1 / 30.0, 1))
+    assert 0 <= spread.tiles_last < len(tile_grid(img.shape[1], img.shape[0], 256, 0.25))
+    assert len(nxt) == len(first)
+    for d in first:
+        assert max(e.box.iou(d.box) for e in nxt if e.class_name == d.class_name) >= 0.5
+    # a changed scene: the whole frame's fresh boxes win over the kept boxes of the same objects
+    shifted = np.roll(img, 12, axis=1)
+    whole = [d for d in fastestdet.detect(shifted) if d.class_name == "person" and d.score >= 0.7]
+    out = spread.detect(Frame(shifted, 2 / 30.0, 2))
+    for w in whole:
+        best = max((d for d in out if d.class_name == "person"), key=lambda d: d.box.iou(w.box))
+        assert best.box.iou(w.box) > 0.9
+    # going back in time (a replay) or a new frame size starts afresh with every tile
+    spread.detect(Frame(img, 0.0, 3))
+    assert spread.tiles_last == len(tile_grid(img.shape[1], img.shape[0], 256, 0.25))
+    small = cv2.resize(img, (400, 300))
+    spread.detect(Frame(small, 0.1, 4))
+    assert spread.tiles_last == len(tile_grid(400, 300, 256, 0.25)) == 4

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from neo_flight.config import ZonesConfig
 from neo_flight.estimation.fusion import GATE_SIGMA, GEO_SIGMA_LOG, NEO_SIGMA_LOG, fuse_estimate, neo_sigma_log
 from neo_flight.evaluation.self_reliability import SelfReliability
@@ -127,3 +129,63 @@ def test_the_vip_among_several_vests_is_the_dominant_one_before_any_track():
     assert dominant_vest([v(40), v(40 * DOMINANT_RATIO * 0.95)]) is None
     assert dominant_vest([v(100), v(60)]) is None  # not clearly the one in front: ambiguous
     assert dominant_vest([v(100)]) is None
+
+
+# ---------------------------------------------------------------------- VIP reference and track identity
+
+def test_vip_reference_is_the_vest_pair_moved_to_the_body_centre():
+    from safety.zone_reference import VIP_HALF_DEPTH_M, vip_reference
+
+    vip = Detection(BOX, "person", 0.9, is_vip=True)
+    ests = [_e("regression", 3.8, det=vip), _e("geometric", 4.2, det=vip), _e("neo", 5.0, det=vip)]
+    x, z = vip_reference(ests)
+    assert x == 0.0 and z == pytest.approx(4.0 + VIP_HALF_DEPTH_M)
+    # a vest cut by the frame edge reads too far: only the untruncated one counts
+    _, z = vip_reference([_e("regression", 3.8, det=vip), _e("geometric", 6.0, det=vip, truncated=True)])
+    assert z == pytest.approx(3.8 + VIP_HALF_DEPTH_M)
+    # bending or sitting: the vest's shape no longer gives its distance; Neo reads the person's depth
+    _, z = vip_reference(ests, reliable=False)
+    assert z == pytest.approx(5.0 + VIP_HALF_DEPTH_M)
+    assert vip_reference([_e("neo", float("nan"), det=vip)]) is None
+
+
+def test_a_range_jump_on_the_same_box_keeps_the_track_and_one_outlier_is_held_back():
+    from safety.zone_reference import VIP_HALF_DEPTH_M
+
+    zones = HazardZones(ZonesConfig())
+    vip = _e("regression", 3.0 - VIP_HALF_DEPTH_M, det=Detection(Box(450, 100, 510, 300), "person", 0.9, is_vip=True))
+    det_box = Box(600, 300, 660, 420)
+    ids, levels = set(), []
+    # 2.0 m ahead of the VIP, then one frame whose range reads 1.6 m nearer (the box barely moves)
+    for i, z in enumerate([5.0] * 6 + [3.4] + [5.0] * 6):
+        upd = zones.update(i / 30, vip, [_e("fused", z, det=Detection(det_box, "car", 0.9), consistent=True)])
+        ids.update(h.id for h in upd.hazards)
+        levels += [h.level for h in upd.hazards]
+    assert len(ids) == 1 and set(levels) == {"caution"}
+    # a real move (the same jump two frames in a row) is taken as it is: imminent two frames later
+    for i, z in enumerate([3.6, 3.6, 3.6]):
+        upd = zones.update(1 + i / 30, vip, [_e("fused", z, det=Detection(det_box, "car", 0.9), consistent=True)])
+    assert [h.level for h in upd.hazards] == ["imminent"] and {h.id for h in upd.hazards} == ids
+
+
+def test_a_ghost_that_inherits_a_real_track_lets_it_clear():
+    from safety.zone_evidence import SUPPORT_FRAMES
+    from safety.zone_reference import VIP_HALF_DEPTH_M
+
+    zones = HazardZones(ZonesConfig())
+    vip = _e("regression", 3.0 - VIP_HALF_DEPTH_M, det=Detection(Box(450, 100, 510, 300), "person", 0.9, is_vip=True))
+    box = Box(700, 580, 820, 690)
+    t = 0.0
+    for _ in range(10):  # a real bicycle 1 m ahead of the VIP: confident, estimators agreeing
+        upd = zones.update(t, vip, [_e("fused", 4.0, det=Detection(box, "bicycle", 0.9), consistent=True)])
+        t += 1 / 30
+    assert [h.level for h in upd.hazards] == ["imminent"]
+    # it has gone; a low-score ghost sits in its box, Geometric disagreeing with where its bottom is
+    cleared_after = None
+    for i in range(SUPPORT_FRAMES + 20):
+        upd = zones.update(t, vip, [_e("fused", 4.0, det=Detection(box, "motorcycle", 0.3), consistent=False)])
+        t += 1 / 30
+        if not upd.hazards:
+            cleared_after = i + 1
+            break
+    assert cleared_after is not None and cleared_after <= SUPPORT_FRAMES + ZonesConfig().clear_frames + 1

@@ -7,7 +7,8 @@ import pytest
 from neo_flight.config import ZonesConfig
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Box, Detection, ObjectEstimate
-from safety.zones import HazardZones, classify
+from safety.zone_reference import VIP_HALF_DEPTH_M
+from safety.zones import CAUTION_RUN_FRAMES, HazardZones, classify
 
 _BOX_SEQ = iter(range(10**9))
 
@@ -15,14 +16,18 @@ _BOX_SEQ = iter(range(10**9))
 def est(cls, x, z, method="neo", is_vip=False, box=None):
     """An estimate at camera-frame ground position (x right, z forward)."""
     if box is None:
-        i = next(_BOX_SEQ) % 500
-        box = Box(i, 10, i + 20, 60)
+        # a box of its own: unrelated detections do not overlap (the zones keep identity by overlap)
+        i = next(_BOX_SEQ)
+        box = Box(i * 47 % 900, i * 29 % 600, i * 47 % 900 + 20, i * 29 % 600 + 50)
     det = Detection(box, cls, 0.9, is_vip=is_vip)
     return ObjectEstimate(det, method, math.hypot(x, z), math.atan2(x, z), (x, 0.5, z))
 
 
 def vip_at(z=3.0, x=0.0):
-    return est("vip", x, z, is_vip=True)
+    """A VIP estimate whose body centre is at (x, z): the estimate reads the surface the camera sees,
+    half a chest depth nearer along the line of sight (safety.zone_reference)."""
+    k = 1.0 - VIP_HALF_DEPTH_M / math.hypot(x, z)
+    return est("vip", x * k, z * k, is_vip=True)
 
 
 # ---------------------------------------------------------------------- classify
@@ -88,7 +93,7 @@ def test_obstacles_behind_the_vip_are_not_hazards(z):
 def test_corridor_reports_off_path_obstacles_as_caution_only():
     zones = HazardZones(ZonesConfig(corridor_width_m=2.0))
     box = Box(100, 100, 140, 180)
-    upd = run_static(zones, lambda: [est("car", 1.3, 3.5, box=box)])
+    upd = run_static(zones, lambda: [est("car", 1.3, 3.5, box=box)], frames=CAUTION_RUN_FRAMES + 1)
     (h,) = upd.hazards
     assert classify(h.distance_to_vip) == "imminent"  # by distance alone it would be
     assert h.level == "caution" and not h.in_corridor
@@ -166,7 +171,7 @@ def scenario(seed, fps=10.0, seconds=14.0, noise=0.15, miss=0.1, clutter_per_fra
     for i in range(int(seconds * fps)):
         t = i / fps
         vip_xz = (rng.normal(0, 0.05), 3.0 + rng.normal(0, 0.1))
-        vip = est("vip", vip_xz[0], vip_xz[1], is_vip=True)
+        vip = vip_at(vip_xz[1], vip_xz[0])
         obs, truth = [], {}
         for cls, lat, ahead0 in objects:
             ahead = ahead0 - speed * t
@@ -203,8 +208,8 @@ def test_recall_of_every_true_imminent_hazard_within_half_a_second(seed):
     assert "scooter" not in imminent_at and "bench" not in imminent_at
 
 
-def count_clutter_alarms(config, seed):
-    zones = HazardZones(config)
+def count_clutter_alarms(config, seed, caution_run_frames=CAUTION_RUN_FRAMES):
+    zones = HazardZones(config, caution_run_frames=caution_run_frames)
     alarms = set()
     for t, vip, obs, truth in scenario(seed):
         upd = zones.update(t, vip, obs)
@@ -216,7 +221,7 @@ def count_clutter_alarms(config, seed):
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_false_alarms_on_clutter_are_counted_and_cut_by_persistence(seed):
     # One false "person" per frame anywhere in view: without persistence each in-band one is an alarm.
-    baseline = count_clutter_alarms(ZonesConfig(enter_k=1, enter_n=1), seed)
+    baseline = count_clutter_alarms(ZonesConfig(enter_k=1, enter_n=1), seed, caution_run_frames=1)
     persistent = count_clutter_alarms(ZonesConfig(), seed)
     assert baseline > 40
     # Measured: 2-7 alarms against 51-64 (seeds 0-3): chance alignments of clutter within the gate.

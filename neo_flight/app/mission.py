@@ -13,11 +13,12 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Sequence
 
-from controllers.envelope import LatencyStats
+from controllers.envelope import LatencyStats, blackout_hold_s
 from controllers.follow import FollowController
 from controllers.kalman import VipFilter
 from controllers.own_motion import own_speed
-from neo_flight.config import FlightConfig, LinkConfig
+from drivers.link import FlightLink
+from neo_flight.config import FlightConfig
 from neo_flight.estimation.fusion import fuse_per_detection
 from neo_flight.errors import LinkError, NeoFlightError
 from neo_flight.geometry import camera_intrinsics
@@ -30,7 +31,7 @@ from safety.cues import CuePolicy
 from safety.supervisor import Supervisor
 from safety.zones import HazardZones
 
-__all__ = ["FollowMission", "StepResult", "MissionSummary", "make_link", "make_perception", "make_cue_sinks"]
+__all__ = ["FollowMission", "StepResult", "MissionSummary"]
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +77,7 @@ class FollowMission:
         config: FlightConfig,
         *,
         perception: Any,
-        link: Any,
+        link: FlightLink,
         camera: Any = None,
         clock: Clock | None = None,
         recorder: FlightRecorder | None = None,
@@ -110,7 +111,8 @@ class FollowMission:
         #: Running p95 of capture -> command latency: the stopping envelope's reaction time (controllers/envelope.py).
         self.latency = LatencyStats()
         self.zones = HazardZones(config.safety.zones)
-        self.cue_policy = CuePolicy(config.safety.cues)
+        zc = config.safety.zones
+        self.cue_policy = CuePolicy(config.safety.cues, bands_m=(zc.imminent_m, zc.caution_m))
         self.supervisor = Supervisor(config.safety.supervisor, config.follow, config.perception)
         self.frames = 0
         self.commands_sent = 0
@@ -249,10 +251,11 @@ class FollowMission:
         if scene is None:
             return list(self.zones.current()) if hasattr(self.zones, "current") else [], None
         method = self.config.safety.zones.method
-        vip = _pick(scene.vip_estimates, method)
-        obstacles = fuse_per_detection(scene.obstacles, method)  # Neo/Geometric fusion (issue 14)
+        obstacles = fuse_per_detection(scene.obstacles, method)  # Neo/Geometric/ground fusion (issue 14)
         try:
-            update = self.zones.update(t, vip, obstacles)
+            # the zones pick the VIP reference among all the VIP's estimates (safety.zone_reference)
+            update = self.zones.update(t, scene.vip_estimates, obstacles,
+                                       vip_reliable=bool(getattr(scene, "reference_reliable", True)))
         except Exception as exc:
             errs.append(self._count("zones", exc))
             return [], None
@@ -307,8 +310,11 @@ class FollowMission:
 
     def reaction_s(self) -> float:
         """Capture -> command latency p95 plus one frame interval (a stop just after a capture is seen a
-        frame later): the reaction time the stopping envelope counts."""
-        return self.latency.value + 1.0 / max(self.config.camera.fps, 1.0)
+        frame later), plus the autopilot's hold on our last setpoint through an uplink blackout (equation
+        1' in controllers/envelope.py): the reaction time the stopping envelope counts."""
+        link_cfg = self.config.link
+        hold = blackout_hold_s(self.link, link_cfg.guided_timeout_s if link_cfg.kind == "mavlink" else None)
+        return self.latency.value + 1.0 / max(self.config.camera.fps, 1.0) + hold
 
     def _takeoff(self, t: float, errs: list[str]) -> None:
         if t - self._last_takeoff_try < 2.0:
@@ -467,4 +473,9 @@ def _est(e: ObjectEstimate) -> dict:
         "track_id": d.track_id,
         "is_vip": d.is_vip,
         "extrapolated": e.extrapolated,
+        # what the hazard zones use, so a log can be replayed through them (issue 14)
+        "det_score": d.score,
+        "span_x": e.span_x,
+        "truncated": e.truncated,
+        "depth_age_s": e.depth_age_s,
     }

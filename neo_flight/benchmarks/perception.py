@@ -62,12 +62,10 @@ def _network_stages(prefix: str, pre, run, post, n: int) -> list[StageResult]:
 
 
 def stages(args: Any) -> list[StageResult]:
+    from neo_flight.app.wiring import make_depth_model, make_detector, make_perception, models_config
     from neo_flight.calibration_file import Calibration, NeoCalibration, RegressionCalibration
     from neo_flight.config import FlightConfig
     from neo_flight.perception import tiny_graphs as tg
-    from neo_flight.perception.depth import OnnxDepthModel
-    from neo_flight.perception.yolo import OnnxYoloDetector
-    from neo_flight.pipeline import Perception
     from neo_flight.types import CameraIntrinsics, Frame
 
     n = int(getattr(args, "n", None) or 50)
@@ -76,28 +74,27 @@ def stages(args: Any) -> list[StageResult]:
     det_path, depth_path = getattr(args, "detector", None), getattr(args, "depth", None)
     with tempfile.TemporaryDirectory() as tmp:
         if det_path:
-            det = OnnxYoloDetector(det_path)
-            out += _network_stages(f"perception.detector[{det.layout}]", lambda: det.preprocess(img), det.infer,
-                                   det.postprocess, n)
-            if getattr(args, "detector_tile_px", 0):
-                from neo_flight.perception.tiling import TiledDetector
-
-                det = TiledDetector(det, args.detector_tile_px, interval_s=getattr(args, "detector_tile_interval", 0.0))
+            det = make_detector(models_config(detector=det_path,
+                                              detector_tile_px=getattr(args, "detector_tile_px", None) or None,
+                                              detector_tile_interval_s=getattr(args, "detector_tile_interval", None)))
+            whole = getattr(det, "detector", det)  # a TiledDetector's whole-frame network
+            out += _network_stages(f"perception.detector[{whole.layout}]", lambda: whole.preprocess(img),
+                                   whole.infer, whole.postprocess, n)
         else:
-            det = OnnxYoloDetector(tg.save(tg.bright_box_yolov8(names=["person", "car"], n_anchors=8400),
-                                           Path(tmp) / "det.onnx"))
+            det = make_detector(models_config(detector=str(tg.save(
+                tg.bright_box_yolov8(names=["person", "car"], n_anchors=8400), Path(tmp) / "det.onnx"))))
         if depth_path:
-            depth = OnnxDepthModel(depth_path, kind=getattr(args, "depth_kind", None) or "monodepth2",
-                                   input_width=getattr(args, "depth_input_width", None))
+            depth = make_depth_model(models_config(depth=depth_path, depth_kind=getattr(args, "depth_kind", None),
+                                                   depth_input_width=getattr(args, "depth_input_width", None)))
             out += _network_stages(f"perception.depth[{depth.kind}]", lambda: depth.preprocess(img),
                                    depth.infer_blob, depth.postprocess, n)
         else:
-            depth = OnnxDepthModel(tg.save(tg.channel_mean_depth("monodepth2", size=(1024, 320)),
-                                           Path(tmp) / "depth.onnx"))
+            depth = make_depth_model(models_config(depth=str(tg.save(
+                tg.channel_mean_depth("monodepth2", size=(1024, 320)), Path(tmp) / "depth.onnx"))))
         cal = Calibration(regression=RegressionCalibration(0.0, -0.02, 0.0, 7.2),
                           neo=NeoCalibration(1.0, 0.0, scores=(2.0, 2.0, 4.0, 4.0), distances=(2.0, 2.0, 4.0, 4.0)))
         intr = CameraIntrinsics(_W, _H, 1000.0, 1000.0, _W / 2, _H / 2)
-        p = Perception(FlightConfig(), detector=det, depth_model=depth, intrinsics=intr, calibration=cal)
+        p = make_perception(FlightConfig(), detector=det, depth_model=depth, intrinsics=intr, calibration=cal)
         for i in range(5):
             p.process(Frame(img, i / 30.0, i))
         total, overhead = np.empty(n), np.empty(n)

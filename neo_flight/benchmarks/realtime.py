@@ -31,13 +31,13 @@ _FPS = 30.0
 
 def run_realtime(det: Any, depth: Any, img: np.ndarray, intr: Any, cal: Any, seconds: float) -> dict[str, Any]:
     """One real-time run; rates (Hz) and per-frame samples (s)."""
+    from neo_flight.app.wiring import make_perception
     from neo_flight.config import FlightConfig
-    from neo_flight.pipeline import Perception
     from neo_flight.types import Frame
 
     cfg = FlightConfig()
     cfg = dataclasses.replace(cfg, models=dataclasses.replace(cfg.models, depth_thread=True))
-    p = Perception(cfg, detector=det, depth_model=depth, intrinsics=intr, calibration=cal)
+    p = make_perception(cfg, detector=det, depth_model=depth, intrinsics=intr, calibration=cal)
     seen, vip_t, obs_t, overhead, ages = -1, [], [], [], []
     try:
         t_start = time.monotonic()

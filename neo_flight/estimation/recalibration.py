@@ -14,6 +14,12 @@ Decisions where the paper is silent (Algorithm 1's flag never resets):
   `window` fresh samples judged with the new coefficients. The recent-pairs buffer is kept.
 - Frames with `reliable=False` (VIP bending or sitting: paper §5.6) or non-finite
   inputs are skipped entirely: neither sampled nor stored.
+- Gating in flight (issue 14): a frame whose depth map is older than `max_depth_age_s` is
+  skipped too (counted in `skipped_stale`). The depth network runs at its own rate, so the score
+  may come from a frame the VIP has since walked on from while the reference is current: at
+  1.4 m/s a 0.1 s old map is 0.14 m off, half of tau, and such pairs would refit (m, s) to the
+  walk rather than to the scene. The caller also gates a reference the Regression had to
+  extrapolate beyond its calibrated box sizes (`reliable=False`).
 At alpha = 0.75 one refit moves (m, s) only part of the way towards a new scene, so a
 large drift can trigger several windows in a row.
 """
@@ -44,7 +50,7 @@ class Recalibrator:
 
     def __init__(self, m: float, s: float, calib_scores: Sequence[float], calib_distances: Sequence[float], *,
                  window: int = 5, window_s: float = 5.0, alpha: float = 0.75, tau: float = 0.30,
-                 fps: float = 30.0, seed: int = 0) -> None:
+                 fps: float = 30.0, seed: int = 0, max_depth_age_s: float = 0.1) -> None:
         self.calib_scores = np.asarray(calib_scores, dtype=np.float64).ravel()
         self.calib_distances = np.asarray(calib_distances, dtype=np.float64).ravel()
         if self.calib_scores.size != self.calib_distances.size or self.calib_scores.size < 2:
@@ -58,7 +64,7 @@ class Recalibrator:
             raise InvalidInputError(f"window must be >= 1 sample, got {window!r}")
         if not 0.0 < alpha < 1.0:
             raise InvalidInputError(f"alpha must lie in (0, 1), got {alpha!r}")
-        for name, v in (("window_s", window_s), ("tau", tau), ("fps", fps)):
+        for name, v in (("window_s", window_s), ("tau", tau), ("fps", fps), ("max_depth_age_s", max_depth_age_s)):
             if not (math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"{name} must be > 0, got {v!r}")
         if not (math.isfinite(m) and math.isfinite(s)):
@@ -72,8 +78,11 @@ class Recalibrator:
         self._errors: deque[float] = deque(maxlen=self.window)
         self._recent: deque[tuple[float, float, float]] = deque()  # (t, score, reference)
         self._last_sample_t: float | None = None
+        self.max_depth_age_s = float(max_depth_age_s)
         self.recalibrations = 0
         self.skipped = 0
+        #: Frames skipped because their depth map was older than `max_depth_age_s`.
+        self.skipped_stale = 0
 
     @classmethod
     def from_config(cls, m: float, s: float, calib_scores: Sequence[float], calib_distances: Sequence[float],
@@ -88,10 +97,15 @@ class Recalibrator:
         return float(sum(self._errors) / len(self._errors)) if self._errors else None
 
     def update(self, t: float, score: float, reference_distance: float,
-               reliable: bool = True) -> tuple[float, float, bool]:
-        """Feed one VIP frame; returns (m, s, recalibrated-on-this-frame)."""
+               reliable: bool = True, depth_age_s: float | None = None) -> tuple[float, float, bool]:
+        """Feed one VIP frame; returns (m, s, recalibrated-on-this-frame). `depth_age_s`: how old the
+        depth map behind `score` is (None or 0: made from this frame)."""
         if not reliable or not (math.isfinite(t) and math.isfinite(score) and math.isfinite(reference_distance)):
             self.skipped += 1
+            return self.m, self.s, False
+        if depth_age_s is not None and not depth_age_s <= self.max_depth_age_s:
+            self.skipped += 1
+            self.skipped_stale += 1
             return self.m, self.s, False
         recent = self._recent
         recent.append((t, score, reference_distance))

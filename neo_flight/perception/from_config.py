@@ -1,11 +1,12 @@
-"""The perception networks `models.*` of the config names (None where a path is not given)."""
+"""Perception's own from_config: the networks `models.*` names (None where a path is not given) and
+the vest detector from the `vest` section. Only the wiring (`neo_flight.app.wiring`) calls these."""
 from __future__ import annotations
 
 from typing import Any
 
-from neo_flight.config import ModelsConfig
+from neo_flight.config import ModelsConfig, VestConfig
 
-__all__ = ["detector_from_config", "depth_from_config", "reid_from_config"]
+__all__ = ["detector_from_config", "depth_from_config", "reid_from_config", "vest_from_config"]
 
 
 def detector_from_config(m: ModelsConfig) -> Any:
@@ -39,3 +40,10 @@ def reid_from_config(m: ModelsConfig) -> Any:
     from neo_flight.perception.reid import OnnxReidEmbedder
 
     return OnnxReidEmbedder(m.reid, providers=m.providers, threads=m.threads)
+
+
+def vest_from_config(vest: VestConfig) -> Any:
+    """The hazard-vest colour detector with the `vest` section's thresholds."""
+    from neo_flight.perception.vest import VestDetector
+
+    return VestDetector(vest)

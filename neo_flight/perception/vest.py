@@ -47,7 +47,7 @@ class VestDetector:
         mask = None
         for lo, hi in self._ranges:
             m = cv2.inRange(hsv, lo, hi)
-            mask = m if mask is None else cv2.bitwise_or(mask, m)
+            mask = m if mask is None else cv2.bitwise_or(mask, m, dst=mask)
         if mask is None:
             mask = np.zeros(hsv.shape[:2], np.uint8)
         k = max(1, int(round(c.morph_kernel_px * s))) | 1  # odd: an even kernel shifts the mask
@@ -62,12 +62,12 @@ class VestDetector:
         c = self.config
         H, W = image.shape[:2]
         mask, hsv, s = self.mask(image)
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        labels, stats = _components(mask)
         min_area = c.min_area_px * s * s
         mh, mw = mask.shape
         big = np.flatnonzero(stats[:, 4] >= 0.25 * min_area)
-        groups = _merge_stripes([(int(st[0]), int(st[1]), int(st[2]), int(st[3]), int(st[4]), [int(i)])
-                                 for i, st in zip(big, stats[big].tolist()) if i > 0])
+        big = big[big > 0]  # label 0 is the background
+        groups = _merge_stripes([(x, y, w, h, a, [i]) for i, (x, y, w, h, a) in zip(big.tolist(), stats[big].tolist())])
         out: list[tuple[float, Detection]] = []
         for x, y, w, h, area, ids in groups:
             if area < min_area or min(w, h) < max(2.0, c.min_side_px * s):
@@ -84,10 +84,13 @@ class VestDetector:
             sub = labels[y:y + h, x:x + w]
             region = sub == ids[0] if len(ids) == 1 else np.isin(sub, ids)
             third = max(1, h // 3)
-            top, bottom = float(region[:third].mean()), float(region[-third:].mean())
+            # fractions of the blob's pixels in its top and bottom thirds (counts: cheaper than bool means)
+            top = np.count_nonzero(region[:third]) / float(third * w)
+            bottom = np.count_nonzero(region[-third:]) / float(third * w)
             if min(top, bottom) < c.min_taper * max(top, bottom):
                 continue  # tapered like a traffic cone, not a torso
-            sat = float(hsv[y:y + h, x:x + w, 1][region].mean()) / 255.0
+            # mean saturation over the blob's pixels, in C (a uint8 view of the bool region is the mask)
+            sat = cv2.mean(hsv[y:y + h, x:x + w], mask=region.view(np.uint8))[1] / 255.0
             # Score in [0, 1]: compact, saturated, and not tiny.
             size = min(1.0, math.sqrt(area / max(min_area, 1.0)) / 4.0)
             score = fill * (0.5 + 0.5 * sat) * (0.5 + 0.5 * size)
@@ -95,6 +98,16 @@ class VestDetector:
             out.append((score, Detection(box, VEST_CLASS, float(score), is_vip=True)))
         out.sort(key=lambda t: -t[0])
         return [d for _, d in out[: c.max_candidates]]
+
+
+def _components(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(labels, stats) of the mask's 8-connected components, as `cv2.connectedComponentsWithStats`."""
+    h, w = mask.shape
+    # 16-bit labels give the same labels and stats about 3x faster (0.43 vs 1.4 ms at 640x360). Two
+    # 8-connected components never touch, so there are at most ceil(h/2) * ceil(w/2) of them.
+    ltype = cv2.CV_16U if ((h + 1) // 2) * ((w + 1) // 2) < 65535 else cv2.CV_32S
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=ltype)
+    return labels, stats
 
 
 def _stripe_pairs(b: np.ndarray, i: int | None = None) -> np.ndarray:
@@ -139,8 +152,9 @@ def _merge_stripes(blobs: list[tuple[int, int, int, int, int, list[int]]]
         row[i] = False
         pairs[i, :] = row & (np.arange(n) > i)
         pairs[:, i] = row & (np.arange(n) < i)
-    return [(int(box[k, 0]), int(box[k, 1]), int(box[k, 2] - box[k, 0]), int(box[k, 3] - box[k, 1]), area[k], ids[k])
-            for k in range(n) if alive[k]]
+    rows = box.astype(np.int64).tolist()  # integer pixel edges: python ints without per-element numpy indexing
+    return [(x1, y1, x2 - x1, y2 - y1, area[k], ids[k])
+            for k, (x1, y1, x2, y2) in enumerate(rows) if alive[k]]
 
 
 def hsv_ranges_from_pixels(bgr_pixels: np.ndarray, *, hue_margin: int = 4, low_pct: float = 5.0,

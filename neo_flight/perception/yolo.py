@@ -77,16 +77,20 @@ def decode_yolox(out: np.ndarray, conf: float, grid: tuple[np.ndarray, np.ndarra
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """[1, N, 5 + nc] undecoded -> (xyxy in input px, obj x cls score, class id) above `conf`."""
     pred = out[0]
-    cls = pred[:, 5:]
+    # The exported head's objectness and class scores are sigmoids (<= 1), so obj x cls >= conf needs
+    # obj >= conf: the class argmax then runs on those few rows, not on all 3549 x 80 (0.14 -> 0.03 ms).
+    rows = np.flatnonzero(pred[:, 4] >= conf) if conf > 0 else np.arange(len(pred))
+    cls = pred[rows, 5:]
     best = cls.argmax(axis=1)
-    score = pred[:, 4] * cls[np.arange(len(best)), best]
-    keep = np.flatnonzero(score >= conf)
+    score = pred[rows, 4] * cls[np.arange(len(best)), best]
+    sel = np.flatnonzero(score >= conf)
+    keep = rows[sel]
     gxy, stride = grid[0][keep], grid[1][keep]
     p = pred[keep]
     cxy = (p[:, 0:2] + gxy) * stride[:, None]
     wh = np.exp(p[:, 2:4]) * stride[:, None]
     xyxy = np.column_stack([cxy - 0.5 * wh, cxy + 0.5 * wh])
-    return xyxy, score[keep], best[keep]
+    return xyxy, score[sel], best[sel]
 
 
 def decode_fastestdet(out: np.ndarray, conf: float, in_w: int, in_h: int
@@ -252,10 +256,11 @@ class OnnxYoloDetector:
         keep = nms(xyxy, score, cls, self.conf, self.iou, self.max_det)
         boxes = meta.to_frame(xyxy[keep]) if len(keep) else np.empty((0, 4))
         dets = []
-        for (x1, y1, x2, y2), s, c in zip(boxes, score[keep], cls[keep]):
+        # python floats (tolist), not numpy scalars: Box then takes its fast validation path
+        for (x1, y1, x2, y2), s, c in zip(boxes.tolist(), score[keep].tolist(), cls[keep].tolist()):
             if x2 - x1 < 1e-3 or y2 - y1 < 1e-3:
                 continue  # fully outside the frame after clipping
-            dets.append(Detection(Box(x1, y1, x2, y2), self.names[int(c)], float(s)))
+            dets.append(Detection(Box(x1, y1, x2, y2), self.names[c], s))
         return dets
 
     def detect(self, frame: Any) -> list[Detection]:

@@ -91,33 +91,43 @@ class RealisticDepthModel:
         # stored at full size: adding a (h, w) array is twice as fast as broadcasting a (h, 1) column
         self._low = np.ascontiguousarray(np.broadcast_to(low_col, (h, w)))
         self._floor = np.full((h, w), 1e-3, dtype=np.float32)  # np.maximum against an array: faster than a scalar
+        # Work buffers reused every frame: a fresh 0.5 MB array per operation costs more than the arithmetic
+        # (allocation and first touch). Only `infer` uses them; what it returns is always a new array.
+        self._buf_err = np.empty((h, w), dtype=np.float32)
+        self._buf_tmp = np.empty((h, w), dtype=np.float32)
+        self._buf_log = np.empty((h, w), dtype=np.float32)
 
-    def log_error(self, t: float) -> np.ndarray:
-        """The additive log-depth error field at time t (advances the frame-to-frame part)."""
+    def log_error(self, t: float, out: np.ndarray | None = None) -> np.ndarray:
+        """The additive log-depth error field at time t (advances the frame-to-frame part); into `out` when
+        given (float32, the model's size), else a new array."""
         f = self.fit
         ph = 2 * math.pi * t / ASSUMED_DRIFT_PERIOD_S + self._phase
         self._psi += ASSUMED_FINE_STEP_RAD * float(self._rng.standard_normal())
         a, b = np.float32(f["sigma_smooth"] * math.cos(ph)), np.float32(f["sigma_smooth"] * math.sin(ph))
         c, d = np.float32(f["sigma_iid"] * math.cos(self._psi)), np.float32(f["sigma_iid"] * math.sin(self._psi))
-        err = self._smooth[0] * a
-        err += self._smooth[1] * b
-        err += self._fine[0] * c
-        err += self._fine[1] * d
+        # the same float32 products and sums, in the same order, as s0*a + s1*b + f0*c + f1*d + low
+        err = np.multiply(self._smooth[0], a, out=out)
+        tmp = self._buf_tmp
+        for field, k in ((self._smooth[1], b), (self._fine[0], c), (self._fine[1], d)):
+            np.multiply(field, k, out=tmp)
+            err += tmp
         err += self._low
         return err
 
-    def distort(self, depth: np.ndarray, t: float) -> np.ndarray:
-        """True depth (m) -> the depth the network 'sees' before the disparity conversion."""
+    def distort(self, depth: np.ndarray, t: float, out: np.ndarray | None = None) -> np.ndarray:
+        """True depth (m) -> the depth the network 'sees' before the disparity conversion; into `out` when
+        given (float32, depth's shape), else a new array."""
         b = np.float32(self.fit["compress_b"])
-        floor = self._floor if self._floor.shape == depth.shape else np.float32(1e-3)
-        logd = np.maximum(depth, floor)
+        same = self._floor.shape == depth.shape
+        floor = self._floor if same else np.float32(1e-3)
+        logd = np.maximum(depth, floor, out=out)
         logd /= np.float32(PIVOT_M)
         np.log(logd, out=logd)
         logd *= b
-        logd += self.log_error(t)
-        out = np.exp(logd, out=logd)
-        out *= np.float32(PIVOT_M)
-        return out
+        logd += self.log_error(t, out=self._buf_err if same else None)
+        np.exp(logd, out=logd)
+        logd *= np.float32(PIVOT_M)
+        return logd
 
     def infer(self, frame: Frame) -> DepthMap:
         truth = truth_of(frame)
@@ -127,5 +137,7 @@ class RealisticDepthModel:
             truth = dataclasses.replace(truth, ids=cv2.resize(truth.ids, self.size, interpolation=cv2.INTER_NEAREST),
                                         vest_mask=cv2.resize(truth.vest_mask.astype(np.uint8), self.size,
                                                              interpolation=cv2.INTER_NEAREST).astype(bool))
-        seen = dataclasses.replace(truth, depth=self.distort(depth, truth.t))
+        # the distorted depth lives in a work buffer: the inner model only reads it (its outputs are new arrays)
+        buf = self._buf_log if depth.shape == self._buf_log.shape else None
+        seen = dataclasses.replace(truth, depth=self.distort(depth, truth.t, out=buf))
         return self.inner.infer(dataclasses.replace(frame, meta={**frame.meta, "truth": seen}))

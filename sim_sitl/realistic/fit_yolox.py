@@ -40,9 +40,10 @@ def fit_logistic(h: np.ndarray, hit: np.ndarray) -> tuple[float, float]:
 
 
 def fit_yolox(kitti_root: str | Path, model: str | Path, conf: float = 0.25) -> dict:
-    from neo_flight.perception.yolo import OnnxYoloDetector
+    from neo_flight.app.wiring import make_detector, models_config
 
-    det = OnnxYoloDetector(model, input_size=416, conf=conf, layout="yolox", threads=2)
+    det = make_detector(models_config(detector=str(model), detector_input_size=416, detector_conf=conf,
+                                      detector_layout="yolox", threads=2))
     rows, fps, edge_err = [], 0, []
     frames = read_kitti(kitti_root)
     for fr in frames:

@@ -22,8 +22,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--detector", metavar="FILE", help="ONNX detector for KITTI boxes besides the label boxes")
     p.add_argument("--detector-layout", default="auto", help="detector output layout: auto, yolov8, yolox, fastestdet")
     p.add_argument("--detector-conf", type=float, default=0.25, help="detector score threshold (default 0.25)")
-    p.add_argument("--detector-tile-px", type=int, default=0, metavar="PX",
-                   help="also run the detector on overlapping tiles of this side (frame px; 0 = whole frame only)")
+    # Offline there is no rate to keep, so the KITTI evaluation scores the detector with the tiles that find
+    # 40-80 px people (320: recall 0.84 on the shared frames, whole frame alone 0.21; README "tiled detection").
+    p.add_argument("--detector-tile-px", type=int, default=320, metavar="PX",
+                   help="also run the detector on overlapping tiles of this side (frame px; default 320, the side "
+                        "that finds 40-80 px people on KITTI frames; 0 = whole frame only)")
     p.add_argument("--depth", metavar="FILE", help="ONNX depth network for KITTI: depth_raw and Neo (with --kitti)")
     p.add_argument("--depth-kind", default="pydnet", help="depth network kind: pydnet (default), monodepth2, midas")
     p.add_argument("--depth-input-width", type=int, default=None, metavar="PX",
@@ -96,18 +99,13 @@ def run(args: argparse.Namespace) -> int:
 def _kitti(args: argparse.Namespace):
     from neo_flight.evaluation.kitti_eval import evaluate_kitti_neo
 
-    detector = depth = None
-    if args.detector:
-        from neo_flight.perception import yolo
-        from neo_flight.perception.tiling import TiledDetector
+    from neo_flight.app.wiring import make_depth_model, make_detector, models_config
 
-        detector = yolo.OnnxYoloDetector(args.detector, layout=args.detector_layout, conf=args.detector_conf)
-        if args.detector_tile_px:
-            detector = TiledDetector(detector, tile_px=args.detector_tile_px)
-    if args.depth:
-        from neo_flight.perception.depth import OnnxDepthModel
-
-        depth = OnnxDepthModel(args.depth, kind=args.depth_kind, input_width=args.depth_input_width,
-                               stereo_constant=args.stereo_constant)
+    # the flags are a `models` section (checked as one); the wiring builds what they name
+    models = models_config(detector=args.detector, detector_layout=args.detector_layout,
+                           detector_conf=args.detector_conf, detector_tile_px=args.detector_tile_px,
+                           depth=args.depth, depth_kind=args.depth_kind, depth_input_width=args.depth_input_width,
+                           depth_stereo_constant=args.stereo_constant)
+    detector, depth = make_detector(models), make_depth_model(models)
     return evaluate_kitti_neo(args.kitti, detector=detector, depth_model=depth, max_distance=args.max_distance,
                               normalization=args.normalization, progress=_Bar("kitti"))

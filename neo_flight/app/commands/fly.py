@@ -23,13 +23,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from drivers.camera import open_camera
-    from neo_flight.app import FollowMission
+    from neo_flight.app.wiring import make_camera, make_link, make_mission, make_perception, make_stop_input
     from neo_flight.config import load_config
     from neo_flight.recorder import FlightRecorder, FrameSaver
     from neo_flight.types import MonotonicClock
-    from neo_flight.app import make_cue_sinks, make_link, make_perception
-    from safety.stop import StopInput
 
     cfg = load_config(args.config)
     out = Path(args.out or Path(cfg.recorder.out_dir) / time.strftime("%Y%m%d-%H%M%S"))
@@ -44,14 +41,13 @@ def run(args: argparse.Namespace) -> int:
     link = make_link(cfg.link)
     print(f"connecting to {cfg.link.kind} at {cfg.link.url if cfg.link.kind == 'mavlink' else cfg.link.tello_host} ...")
     link.connect(timeout=cfg.link.connect_timeout_s)
-    camera = open_camera(cfg.camera, clock=clock)
+    camera = make_camera(cfg, clock=clock)  # after connect: a Tello streams video only once told to
     perception = make_perception(cfg, clock=clock)
-    stop = StopInput(cfg.safety.supervisor, stdin=sys.stdin if cfg.safety.supervisor.stop_key else None).start()
+    stop = make_stop_input(cfg, stdin=sys.stdin)
     recorder = FlightRecorder(out / "flight.jsonl", header={"config": args.config, "dry_run": args.dry_run})
     saver = FrameSaver(out / "frames") if cfg.recorder.save_frames else None
-    mission = FollowMission(cfg, perception=perception, link=link, camera=camera, clock=clock, recorder=recorder,
-                            cue_sinks=make_cue_sinks(cfg, link), stop_input=stop, dry_run=args.dry_run,
-                            frame_saver=saver)
+    mission = make_mission(cfg, perception=perception, link=link, camera=camera, clock=clock, recorder=recorder,
+                           stop_input=stop, dry_run=args.dry_run, frame_saver=saver)
     last = [0.0]
 
     def show(r) -> None:

@@ -15,6 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from neo_flight.app.wiring import make_depth_model, make_detector, models_config
     from neo_flight.errors import ModelError, PerceptionError
     from neo_flight.perception.onnx_session import create_session, model_info
 
@@ -29,10 +30,8 @@ def _check(args: argparse.Namespace) -> int:
         print(f"  meta    {k} = {v if len(v) <= 120 else v[:117] + '...'}")
     fits, why = [], []
     if args.kind in ("auto", "detector"):
-        from neo_flight.perception.yolo import OnnxYoloDetector
-
         try:
-            d = OnnxYoloDetector(args.file)
+            d = make_detector(models_config(detector=args.file))
             _probe_finite(d)
             fits.append(f"detector layout {d.layout} ({d.num_classes} classes, input {d.input_w}x{d.input_h})")
         except (ModelError, PerceptionError) as exc:
@@ -42,10 +41,8 @@ def _check(args: argparse.Namespace) -> int:
     for kind in DEPTH_KINDS:
         if args.kind not in ("auto", kind):
             continue
-        from neo_flight.perception.depth import OnnxDepthModel
-
         try:
-            m = OnnxDepthModel(args.file, kind=kind)
+            m = make_depth_model(models_config(depth=args.file, depth_kind=kind))
             size = (f"input {m.input_w}x{m.input_h}" if not m.nhwc else
                     f"NHWC disparity, input sides multiples of 64 at the frame's aspect, e.g. {m.input_w}x{m.input_h}; "
                     f"stereo constant {m.stereo_constant} m")

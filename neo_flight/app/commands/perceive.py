@@ -81,8 +81,8 @@ def frame_record(scene: Any, update: Any, around: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from drivers.camera import EndOfStream, open_camera
-    from neo_flight.app import make_perception
+    from drivers.camera import EndOfStream
+    from neo_flight.app.wiring import make_camera, make_perception
     from neo_flight.errors import InvalidInputError
     from neo_flight.run_dir import mark_finished, prepare_out_dir
     from safety.zones import HazardZones
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInputError(f"--max-frames must be >= 0, got {args.max_frames}")
     cfg = _config(args)
     out = prepare_out_dir(args.out, "perceive", force=args.force)
-    camera = open_camera(cfg.camera)
+    camera = make_camera(cfg)
     perception = make_perception(cfg)
     zones = HazardZones(cfg.safety.zones)
     video, n, t0 = None, 0, time.monotonic()

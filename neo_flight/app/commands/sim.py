@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
                       link_url=args.link, autopilot=args.autopilot, perception=args.perception, errors=args.errors, duration=args.duration, latency=args.latency, video=args.video, rgb=args.rgb,
                       plots=not args.no_plots, config=cfg, progress=bar)
     print(f"neo-flight sim: scenario {scenario.name}, seed {seed}, vehicle {args.vehicle}, "
-          f"perception {args.perception}, {'real time' if args.realtime else 'lockstep'} (Ctrl-C lands and stops)")
+          f"perception {args.perception}, {_clock_words(args)} (Ctrl-C lands and stops)")
     from neo_flight.app.commands.view_support import SimView
 
     view = SimView(args.view, opts) if args.view is not None else None
@@ -115,11 +115,23 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _clock_words(args: argparse.Namespace) -> str:
+    """How the run keeps time: an external vehicle's run follows the autopilot's clock, never lockstep."""
+    if args.vehicle == "external":
+        return "on the autopilot's clock"
+    return "real time" if args.realtime else "lockstep"
+
+
 def _print_summary(m: dict, out: Path) -> None:
     f, c = m["follow"], m["cues"]
     filt = m["vip_distance_error_m"]["filtered"]
     rt = m["realtime_factor"]
-    print(f"simulated {m['sim_seconds']:.1f} s in {m['wall_seconds']:.1f} s (realtime factor {rt:.1f}x)")
+    ap = m.get("autopilot_clock")
+    if ap:  # an external vehicle: scenario seconds are the autopilot's
+        print(f"flew {m['sim_seconds']:.1f} s of the autopilot's clock in {m['wall_seconds']:.1f} s wall (autopilot at "
+              f"{ap['rate']:.2f}x wall time; {ap['late_frames']} frames late, worst {ap['worst_late_s']:.2f} s)")
+    else:
+        print(f"simulated {m['sim_seconds']:.1f} s in {m['wall_seconds']:.1f} s (realtime factor {rt:.1f}x)")
     print(f"outcome: {m['failsafe']['outcome']}; collisions: {m['collisions']}")
     if f["time_in_band_frac"] is not None:
         print(f"time in [2, 4] m: {100 * f['time_in_band_frac']:.1f} %  closest: {f['min_vip_distance_m']:.2f} m  "

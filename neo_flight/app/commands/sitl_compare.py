@@ -123,10 +123,17 @@ def measure(url: str, *, autopilot: str = "auto", alt: float = 1.8, wall_limit_s
             link_factory: Callable[..., Any] | None = None) -> Figures:
     """Connect to a freshly started copter on `url`, fly the figures' manoeuvres and return them."""
     if link_factory is None:
-        from drivers.mavlink import MavlinkLink as link_factory  # noqa: N813 - the composition root
+        from neo_flight.app.wiring import make_link
+        from neo_flight.config import LinkConfig
+
+        def link_factory(url: str, **settings: Any) -> Any:
+            return make_link(LinkConfig(), url=url, **settings)
 
     f = Figures()
-    link = link_factory(url, autopilot=autopilot, arm_retry_interval=0.2, startup_grace=60.0, telemetry_hz=50.0)
+    # The firmware's own default hold (ArduCopter GUID_TIMEOUT 3 s, PX4 COM_OF_LOSS_T 1 s; the flight link
+    # sets 0.1 s): the guided-timeout row measures the firmware's default, as the issue's table did.
+    link = link_factory(url, autopilot=autopilot, arm_retry_interval=0.2, startup_grace=60.0, telemetry_hz=50.0,
+                        guided_timeout_s=1.0 if autopilot == "px4" else 3.0)
     try:
         link.connect(timeout=30.0)
         p = _Probe(link, wall_limit_s)

@@ -20,9 +20,10 @@ def _run(args: argparse.Namespace) -> int:
     import cv2
     import yaml
 
+    from neo_flight.app.wiring import make_vest_detector
     from neo_flight.config import config_from_mapping, config_to_mapping, load_config
     from neo_flight.errors import InvalidInputError
-    from neo_flight.perception.vest import VestDetector, hsv_ranges_from_pixels
+    from neo_flight.perception.vest import hsv_ranges_from_pixels
 
     image = cv2.imread(args.image, cv2.IMREAD_COLOR)
     if image is None:
@@ -36,7 +37,7 @@ def _run(args: argparse.Namespace) -> int:
         if not (0 <= x1 < x2 <= image.shape[1] and 0 <= y1 < y2 <= image.shape[0]):
             raise InvalidInputError(f"--box {args.box} is not inside the {image.shape[1]}x{image.shape[0]} image")
     else:
-        found = VestDetector(cfg.vest).detect(image)
+        found = make_vest_detector(cfg.vest).detect(image)
         if not found:
             raise InvalidInputError("the current thresholds find no vest: give --box x1,y1,x2,y2 around it")
         b = found[0].box
@@ -45,7 +46,7 @@ def _run(args: argparse.Namespace) -> int:
     data = config_to_mapping(cfg)
     data["vest"]["hsv_ranges"] = ranges
     new = config_from_mapping(data)  # validates the new ranges
-    found = VestDetector(new.vest).detect(image)
+    found = make_vest_detector(new.vest).detect(image)
     Path(args.out).write_text(yaml.safe_dump(config_to_mapping(new), sort_keys=False), encoding="utf-8")
     print(f"vest HSV ranges {ranges} from box ({x1}, {y1}, {x2}, {y2}) written to {args.out}")
     if found:

@@ -47,12 +47,9 @@ def start_live_view(value: str, config: Any, stop_input: Any,
 
 def sim_stop_input(config: Any) -> Any:
     """The simulator's stop input: the same StopInput as `fly`, without keys or UDP (the page is its button)."""
-    import dataclasses
+    from neo_flight.app.wiring import make_stop_input
 
-    from safety.stop import StopInput
-
-    sup = dataclasses.replace(config.safety.supervisor, stop_key=False)
-    return StopInput(sup, endpoint=None).start()
+    return make_stop_input(config, keys=False, udp=False)
 
 
 def link_setpoints(holder: Any) -> Callable[[], float | None]:

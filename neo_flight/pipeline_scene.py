@@ -1,0 +1,181 @@
+"""Scene estimation: distances and positions for the VIP and the obstacles, by every configured method.
+
+`SceneEstimators` holds Regression, Neo (with its online recalibration) and Geometric, built from the
+calibration (or the config's `estimation` section). Distances are forward depth z along the optical
+axis, so positions are (z*(u-cx)/fx, z*(v-cy)/fy, z) for the box centre (u, v); Regression and
+Geometric use the vest box, Neo the person box.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from neo_flight.config import EstimationConfig, FlightConfig
+from neo_flight.errors import EstimationError, InvalidInputError
+from neo_flight.estimation import GeometricEstimator, NeoEstimator, Recalibrator, RegressionEstimator
+from neo_flight.estimation.fusion import neo_variance_m2
+from neo_flight.perception.vest import VEST_CLASS
+from neo_flight.pipeline_regions import _grown, unoccluded_part
+from neo_flight.types import Box, CameraIntrinsics, DepthMap, Detection, Frame, ObjectEstimate, VipMeasurement
+
+__all__ = ["SceneEstimators", "VipEstimates", "load_calibration", "object_estimate"]
+
+log = logging.getLogger("neo_flight.pipeline")
+
+
+def load_calibration(config: FlightConfig, calibration: Any) -> Any:
+    """The calibration object: as given, or read from its file (`estimation.calibration_file` when None)."""
+    if calibration is None and config.estimation.calibration_file:
+        calibration = config.estimation.calibration_file
+    if isinstance(calibration, (str, Path)):
+        from neo_flight.calibration_file import read_calibration
+
+        return read_calibration(calibration)
+    return calibration
+
+
+def object_estimate(det: Detection, method: str, distance: float, intr: CameraIntrinsics, *,
+                    extrapolated: bool = False, score: float | None = None,
+                    depth_age_s: float | None = None) -> ObjectEstimate:
+    """The estimate of `det` at forward depth `distance` (camera frame: x right, y down, z forward)."""
+    u, v = det.box.center
+    z = float(distance)
+    pos = (z * (u - intr.cx) / intr.fx, z * (v - intr.cy) / intr.fy, z)
+    span = (z * (det.box.x1 - intr.cx) / intr.fx, z * (det.box.x2 - intr.cx) / intr.fx)  # issue 14: extent
+    return ObjectEstimate(det, method, z, intr.bearing(u), pos, extrapolated, score, depth_age_s=depth_age_s,
+                          span_x=span, truncated=det.box.touches_edge(intr.width, intr.height, margin=2.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class VipEstimates:
+    """The VIP's estimates of one frame, their measurements for the filter, and whether Neo recalibrated."""
+
+    estimates: tuple[ObjectEstimate, ...]
+    measurements: tuple[VipMeasurement, ...]
+    recalibrated: bool
+
+
+class SceneEstimators:
+    """Regression, Neo (+ recalibration) and Geometric for one flight (see module doc)."""
+
+    def __init__(self, config: FlightConfig, calibration: Any) -> None:
+        est, cal = config.estimation, calibration
+        self.config: EstimationConfig = est
+        self.vest_height_m = float(getattr(cal, "vest_height_m", None) or config.vest.vest_height_m)
+        self.regression: RegressionEstimator | None = None
+        reg = getattr(cal, "regression", None)
+        if reg is not None:
+            self.regression = reg.estimator()
+        elif est.regression:
+            r = est.regression
+            self.regression = RegressionEstimator(r.get("a", 0.0), r.get("b", 0.0), r.get("c", 0.0),
+                                                  r.get("intercept", 0.0), features=est.regression_features)
+        focal = getattr(cal, "focal", None)
+        self.focal_px: float | None = focal.focal_px if focal is not None else est.focal_px
+        self.neo: NeoEstimator | None = None
+        self.recalibrator: Recalibrator | None = None
+        neo = getattr(cal, "neo", None)
+        if neo is not None:
+            self.neo = neo.estimator()
+            rc = est.recalibration
+            if rc.enabled and len(neo.scores) >= 2 and self.regression is not None:
+                self.recalibrator = neo.recalibrator(rc)
+        elif est.neo_m is not None and est.neo_s is not None:
+            self.neo = NeoEstimator(est.neo_m, est.neo_s, est.normalization, percentile=est.percentile,
+                                    stride=est.stride)
+        self._geo_cache: dict[float, GeometricEstimator] = {}
+
+    def geometric(self, intr: CameraIntrinsics) -> GeometricEstimator:
+        """Geometric at the calibrated focal length (else the camera's fy), cached per focal length."""
+        f = self.focal_px or intr.fy
+        g = self._geo_cache.get(f)
+        if g is None:
+            g = self._geo_cache[f] = GeometricEstimator(f, self.config.class_heights)
+        return g
+
+    def neo_score(self, depth: DepthMap, box: Box) -> float:
+        """Neo's score of `box` (frame px) on the depth map."""
+        mb = depth.to_map(box).clipped(depth.width, depth.height)
+        if mb is None:
+            raise EstimationError(f"box {box.as_tuple()} lies outside the depth map")
+        return self.neo.score(depth.scores, mb)
+
+    def vip(self, frame: Frame, vest: Detection, shape: Detection, depth: DepthMap | None,
+            depth_age: float | None, intr: CameraIntrinsics, *, reliable: bool, blurred: bool,
+            rejected: Counter) -> VipEstimates:
+        """Every configured method's estimate of the VIP: Regression and Geometric from the `vest` box,
+        Neo from the `shape` (person) box; an unreliable reference only trusts Neo, a blurred one none."""
+        methods = self.config.vip_methods
+        estimates: list[ObjectEstimate] = []
+        recalibrated = False
+        reg_d = None
+        if "regression" in methods and self.regression is not None:
+            try:
+                reg_d = self.regression.distance(vest.box)
+                estimates.append(object_estimate(vest, "regression", reg_d, intr,
+                                                 extrapolated=self.regression.is_extrapolated(vest.box)))
+            except (EstimationError, InvalidInputError) as exc:
+                rejected["regression_error"] += 1
+                log.debug("regression: %s", exc)
+        if "neo" in methods and self.neo is not None and depth is not None:
+            try:
+                score = self.neo_score(depth, shape.box)
+                if self.recalibrator is not None and reg_d is not None:
+                    # issue 14's gating: no refit sample from a posture, blur, an extrapolated reference
+                    # or a stale depth map (estimation/recalibration.py)
+                    gated = reliable and not blurred and not self.regression.is_extrapolated(vest.box)
+                    m, s, recalibrated = self.recalibrator.update(frame.t, score, reg_d, reliable=gated,
+                                                                  depth_age_s=depth_age)
+                    self.neo.set_coefficients(m, s)
+                estimates.append(object_estimate(shape, "neo", self.neo.distance_from_score(score), intr,
+                                                 score=score, depth_age_s=depth_age))
+            except (EstimationError, InvalidInputError) as exc:
+                rejected["neo_error"] += 1
+                log.debug("neo: %s", exc)
+        if "geometric" in methods:
+            try:
+                d = self.geometric(intr).distance(vest.box, VEST_CLASS, true_height=self.vest_height_m)
+                estimates.append(object_estimate(vest, "geometric", d, intr))
+            except (EstimationError, InvalidInputError) as exc:
+                rejected["geometric_error"] += 1
+                log.debug("geometric: %s", exc)
+        # an unreliable reference (posture, truncation) leaves only Neo trusted; a blurred crop, none.
+        # Neo's readings carry Neo's own error model (real PyDNet: 25 % in log distance, estimation/fusion.py),
+        # not the filter's fixed variance: weighed as a few-centimetre source, a Neo reading 20 % short held
+        # the filter while it gated out the two box sources that agreed with each other (issue 14). It still
+        # governs every d_min rule through `nearest` when it reads near.
+        measurements = tuple(
+            VipMeasurement(frame.t, e.distance, e.method, e.bearing,
+                           neo_variance_m2(e.distance) if e.method == "neo" else None,
+                           not blurred and (reliable or e.method == "neo"), depth_age_s=(e.depth_age_s or 0.0))
+            for e in estimates)
+        return VipEstimates(tuple(estimates), measurements, recalibrated)
+
+    def obstacles(self, dets: list[Detection], vip_box: Box | None, depth: DepthMap | None,
+                  depth_age: float | None, intr: CameraIntrinsics, rejected: Counter) -> list[ObjectEstimate]:
+        """Every configured method's estimate of each obstacle; Neo reads only the part of a box the VIP
+        (`vip_box`, grown by its jitter) does not cover."""
+        out: list[ObjectEstimate] = []
+        geo = self.geometric(intr)
+        for d in dets:
+            for method in self.config.obstacle_methods:
+                try:
+                    if method == "neo" and self.neo is not None and depth is not None:
+                        region = unoccluded_part(d.box, _grown(vip_box)) if vip_box is not None else d.box
+                        if region is None:
+                            # the VIP covers most of this box: LT would measure the VIP (paper §4.2's
+                            # nearer-object failure); Geometric still places the obstacle
+                            rejected["neo_occluded_by_vip"] += 1
+                            continue
+                        score = self.neo_score(depth, region)
+                        out.append(object_estimate(d, "neo", self.neo.distance_from_score(score), intr,
+                                                   score=score, depth_age_s=depth_age))
+                    elif method == "geometric":
+                        out.append(object_estimate(d, "geometric", geo.distance(d.box, d.class_name), intr))
+                except (EstimationError, InvalidInputError) as exc:
+                    rejected[f"{method}_error"] += 1
+                    log.debug("%s on %s: %s", method, d.class_name, exc)
+        return out
