@@ -96,6 +96,7 @@ class VipFilter:
             "regression": self.config.variance_regression,
             "neo": self.config.variance_neo,
             "geometric": self.config.variance_geometric,
+            "vest_width": self.config.variance_vest_width,
         }
         self.rejected: Counter[str] = Counter()
         self.accepted: Counter[str] = Counter()

@@ -66,6 +66,7 @@ class FilterConfig:
     variance_regression: float = F(0.01, lo=0.0, lo_open=True)
     variance_neo: float = F(0.04, lo=0.0, lo_open=True)
     variance_geometric: float = F(0.02, lo=0.0, lo_open=True)
+    variance_vest_width: float = F(0.03, lo=0.0, lo_open=True)
     gate_chi2: float = F(9.0, lo=0.0, lo_open=True, doc="1-dof chi-square gate (9 = 3 sigma)")
     reinit_after: int = F(30, lo=1, doc="consecutive rejected frames (30 = 1 s at 30 FPS)")
     t_coast: float = F(0.5, lo=0.0, lo_open=True)

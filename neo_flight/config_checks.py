@@ -23,7 +23,7 @@ __all__ = ["VIP_METHODS", "OBSTACLE_METHODS", "REGRESSION_FEATURES", "REGRESSION
 
 #: Estimators the pipeline runs on the VIP (neo_flight/pipeline.py) and on obstacles (no regression: it is
 #: fitted on the VIP's vest box only).
-VIP_METHODS = ("regression", "neo", "geometric")
+VIP_METHODS = ("regression", "neo", "geometric", "vest_width")
 OBSTACLE_METHODS = ("neo", "geometric")
 #: neo_flight.estimation.regression.REGRESSION_FEATURES (a test keeps the two equal).
 REGRESSION_FEATURES = ("w", "h", "area")
@@ -73,6 +73,9 @@ def check_estimation(c: Any) -> list[str]:
         out.append("neo_m and neo_s: give both or neither")
     if c.regression is not None:
         out += _regression_problems(c.regression)
+    if c.vest_width_min_samples > c.vest_width_window:
+        out.append(f"vest_width_min_samples ({c.vest_width_min_samples}) must not exceed vest_width_window "
+                   f"({c.vest_width_window}): the vest-width source would never read")
     return out
 
 

@@ -112,7 +112,7 @@ class EstimationConfig:
     """Which estimators run, and their calibration (a calibration YAML overrides the numbers)."""
 
     calibration_file: str | None = None
-    vip_methods: list[str] = F(factory=lambda: ["regression", "neo", "geometric"])
+    vip_methods: list[str] = F(factory=lambda: ["regression", "neo", "geometric", "vest_width"])
     obstacle_methods: list[str] = F(factory=lambda: ["neo", "geometric"])
     #: Regression d = a*w + b*h + c*A + intercept on the VIP (vest) box in frame pixels.
     regression: dict[str, float] | None = None
@@ -130,6 +130,11 @@ class EstimationConfig:
     blur_threshold: float = F(15.0, lo=0.0)
     #: Relative jump in the VIP box's aspect (h/w) or height that marks the reference unreliable.
     reference_jump: float = F(0.25, lo=0.0, lo_open=True)
+    #: The vest-width source (estimation/vest_width.py): width samples kept (450 = 15 s at 30 FPS), samples
+    #: needed before it reads, and the aspect (h/w) tolerance against its median that counts as standing.
+    vest_width_window: int = F(450, lo=1)
+    vest_width_min_samples: int = F(30, lo=1)
+    vest_width_aspect_tol: float = F(0.08, lo=0.0, lo_open=True)
 
 
 

@@ -59,7 +59,7 @@ vest:                    # hazard-vest colour thresholds, OpenCV HSV (H 0-179, S
 
 estimation:
   calibration_file: null # YAML from `neo-flight calibrate`; overrides the numbers below
-  vip_methods: [regression, neo, geometric]
+  vip_methods: [regression, neo, geometric, vest_width]   # vest_width: learned vest width, robust to bending
   obstacle_methods: [neo, geometric]
   regression: null       # {a, b, c, intercept} on the vest box in frame px; from calibration
   regression_features: [w, h, area]
@@ -80,12 +80,16 @@ estimation:
     seed: 0
   blur_threshold: 15.0   # Laplacian variance of the VIP box below this = blurred frame
   reference_jump: 0.25   # relative jump of the VIP box aspect/height that marks bend/sit/truncation
+  vest_width_window: 450       # vest-width samples kept (15 s at 30 FPS)
+  vest_width_min_samples: 30   # samples before the vest-width source reads
+  vest_width_aspect_tol: 0.08  # vest aspect within this of its median = standing (a width sample)
 
 filter:                  # VIP distance Kalman filter (constant velocity)
   accel_psd: 0.5         # white-acceleration spectral density, m^2/s^3
   variance_regression: 0.01   # m^2, per-source measurement variance
   variance_neo: 0.04
   variance_geometric: 0.02
+  variance_vest_width: 0.03   # the vest-width source (estimation/vest_width.py)
   gate_chi2: 9.0         # Mahalanobis gate, 1 dof (9 = 3 sigma)
   reinit_after: 30       # consecutive rejected frames of every source (1 s at 30 FPS) before re-initialising on the VIP
   t_coast: 0.5           # s without an accepted measurement -> coasting

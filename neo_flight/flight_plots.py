@@ -69,7 +69,7 @@ def _distance(fig, frames, d_band):
     ax = fig.add_subplot(111)
     ax.axhspan(d_band[0], d_band[1], color="tab:green", alpha=0.12, label=f"[{d_band[0]:g}, {d_band[1]:g}] m band")
     ax.plot(*_series(frames, lambda r: r["truth"]["vip_distance"]), "k-", lw=1.5, label="true")
-    for method, style in (("regression", "g."), ("neo", "m."), ("geometric", "c.")):
+    for method, style in (("regression", "g."), ("neo", "m."), ("geometric", "c."), ("vest_width", "y.")):
         ax.plot(*_series(frames, lambda r, m=method: _method(r, m)), style, ms=2, label=method)
     ax.plot(*_series(frames, lambda r: r["track"]["distance"]), "b-", lw=1, label="filtered")
     ax.set_xlabel("time [s]")

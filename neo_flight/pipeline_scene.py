@@ -17,6 +17,7 @@ from neo_flight.config import EstimationConfig, FlightConfig
 from neo_flight.errors import EstimationError, InvalidInputError
 from neo_flight.estimation import GeometricEstimator, NeoEstimator, Recalibrator, RegressionEstimator
 from neo_flight.estimation.fusion import neo_variance_m2
+from neo_flight.estimation.vest_width import VEST_WIDTH_METHOD, VestWidthEstimator
 from neo_flight.perception.vest import VEST_CLASS
 from neo_flight.pipeline_regions import _grown, unoccluded_part
 from neo_flight.types import Box, CameraIntrinsics, DepthMap, Detection, Frame, ObjectEstimate, VipMeasurement
@@ -47,6 +48,19 @@ def object_estimate(det: Detection, method: str, distance: float, intr: CameraIn
     span = (z * (det.box.x1 - intr.cx) / intr.fx, z * (det.box.x2 - intr.cx) / intr.fx)  # issue 14: extent
     return ObjectEstimate(det, method, z, intr.bearing(u), pos, extrapolated, score, depth_age_s=depth_age_s,
                           span_x=span, truncated=det.box.touches_edge(intr.width, intr.height, margin=2.0))
+
+
+def _trusted(method: str, *, reliable: bool, blurred: bool, posture: str) -> bool:
+    """Whether a VIP reading goes to the filter unflagged. A posture fools the height sources or the width
+    source, never both: a foreshortened vest (bending, sitting) flags Regression and Geometric, a narrowed
+    one (turned) the width. Flagged readings are fused at a larger variance and still count for `nearest`."""
+    if blurred:
+        return False
+    if method == "neo":
+        return True
+    if method == VEST_WIDTH_METHOD:
+        return posture != "narrowed"
+    return reliable and posture != "foreshortened"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +101,8 @@ class SceneEstimators:
             self.neo = NeoEstimator(est.neo_m, est.neo_s, est.normalization, percentile=est.percentile,
                                     stride=est.stride)
         self._geo_cache: dict[float, GeometricEstimator] = {}
+        self.vest_width = VestWidthEstimator(est.vest_width_window, est.vest_width_min_samples,
+                                             est.vest_width_aspect_tol)
 
     def geometric(self, intr: CameraIntrinsics) -> GeometricEstimator:
         """Geometric at the calibrated focal length (else the camera's fy), cached per focal length."""
@@ -135,14 +151,21 @@ class SceneEstimators:
             except (EstimationError, InvalidInputError) as exc:
                 rejected["neo_error"] += 1
                 log.debug("neo: %s", exc)
+        geo_d = None
         if "geometric" in methods:
             try:
-                d = self.geometric(intr).distance(vest.box, VEST_CLASS, true_height=self.vest_height_m)
-                estimates.append(object_estimate(vest, "geometric", d, intr))
+                geo_d = self.geometric(intr).distance(vest.box, VEST_CLASS, true_height=self.vest_height_m)
+                estimates.append(object_estimate(vest, "geometric", geo_d, intr))
             except (EstimationError, InvalidInputError) as exc:
                 rejected["geometric_error"] += 1
                 log.debug("geometric: %s", exc)
-        # an unreliable reference (posture, truncation) leaves only Neo trusted; a blurred crop, none.
+        # the vest's posture by its aspect against its running median (estimation/vest_width.py), taken
+        # before this frame joins the median; without the width source the posture check is the reference's alone
+        posture = self.vest_width.posture(vest.box) if VEST_WIDTH_METHOD in methods else "standing"
+        if VEST_WIDTH_METHOD in methods:
+            estimates += self._vest_width(vest, (reg_d, geo_d), intr, reliable=reliable and not blurred,
+                                          rejected=rejected)
+        # An unreliable reference (posture, truncation) leaves Neo and the vest width trusted; a blurred crop, none.
         # Neo's readings carry Neo's own error model (real PyDNet: 25 % in log distance, estimation/fusion.py),
         # not the filter's fixed variance: weighed as a few-centimetre source, a Neo reading 20 % short held
         # the filter while it gated out the two box sources that agreed with each other (issue 14). It still
@@ -150,9 +173,27 @@ class SceneEstimators:
         measurements = tuple(
             VipMeasurement(frame.t, e.distance, e.method, e.bearing,
                            neo_variance_m2(e.distance) if e.method == "neo" else None,
-                           not blurred and (reliable or e.method == "neo"), depth_age_s=(e.depth_age_s or 0.0))
+                           _trusted(e.method, reliable=reliable, blurred=blurred, posture=posture),
+                           depth_age_s=(e.depth_age_s or 0.0))
             for e in estimates)
         return VipEstimates(tuple(estimates), measurements, recalibrated)
+
+    def _vest_width(self, vest: Detection, references: tuple[float | None, ...], intr: CameraIntrinsics, *,
+                    reliable: bool, rejected: Counter) -> list[ObjectEstimate]:
+        """Learn the vest's width from this frame's height-based estimates (while the VIP stands), then
+        read the distance from the box's width (estimation/vest_width.py)."""
+        # the reference is their mean: Regression and Geometric err on opposite sides on the realistic
+        # profile (+5..+20 %, -3..-9 %), and a width learned from either alone inherited its bias
+        refs = [d for d in references if d is not None]
+        self.vest_width.observe(vest.box, sum(refs) / len(refs) if refs else None, intr.width, reliable=reliable)
+        if self.vest_width.width_times_focal is None:  # still learning: no reading yet, nothing wrong
+            return []
+        try:
+            return [object_estimate(vest, VEST_WIDTH_METHOD, self.vest_width.distance(vest.box, intr.width), intr)]
+        except EstimationError as exc:
+            rejected["vest_width_error"] += 1
+            log.debug("vest_width: %s", exc)
+            return []
 
     def obstacles(self, dets: list[Detection], vip_box: Box | None, depth: DepthMap | None,
                   depth_age: float | None, intr: CameraIntrinsics, rejected: Counter) -> list[ObjectEstimate]:

@@ -37,7 +37,7 @@ STATE_COLOURS = {
     "land": (0, 120, 255), "emergency": (0, 0, 255), "landed": (200, 200, 200), "preflight": (200, 200, 200),
 }
 CUE_COLOUR = (255, 120, 220)
-METHOD_ABBREV = {"regression": "reg", "neo": "neo", "geometric": "geo", "geometric_star": "geo*"}
+METHOD_ABBREV = {"regression": "reg", "neo": "neo", "geometric": "geo", "geometric_star": "geo*", "vest_width": "vw"}
 #: A hazard is drawn on a box whose ground position (relative to the VIP) lies within this of it.
 HAZARD_MATCH_M = 1.5
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -182,7 +182,7 @@ def _match_hazards(groups: list[dict[str, Any]], hazards: Sequence[Mapping]) -> 
 
 
 def _method_line(cls: str, ests: Sequence[Mapping], digits: int = 1) -> str:
-    order = {"regression": 0, "neo": 1, "geometric": 2}
+    order = {"regression": 0, "neo": 1, "geometric": 2, "vest_width": 3}
     parts = [f"{METHOD_ABBREV.get(e.get('method'), str(e.get('method'))[:4])} {_fmt_m(e.get('distance'), digits)}"
              for e in sorted(ests, key=lambda e: order.get(e.get("method"), 9))]
     return "  ".join(([cls] if cls else []) + parts)

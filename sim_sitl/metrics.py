@@ -18,7 +18,7 @@ from sim_sitl.identity_metrics import identity_metrics
 
 __all__ = ["compute_metrics", "error_stats", "match_estimates"]
 
-VIP_METHODS = ("regression", "neo", "geometric")
+VIP_METHODS = ("regression", "neo", "geometric", "vest_width")
 OBSTACLE_METHODS = ("neo", "geometric")
 #: A cue counts for a true hazard episode if it names the hazard within this long after it began.
 CUE_WINDOW_S = 3.0

@@ -1,0 +1,106 @@
+"""The VIP's distance from the vest's width, the width learned in flight: a source that bending does not fool.
+
+Regression and Geometric read the vest box's height (Regression its width and area too). When the VIP
+bends or sits, the vest leans away from the camera and its image foreshortens vertically, so the box
+gets shorter and both read far: the unsafe side of the 2 m rule. Seen from behind, the vest's width
+barely changes with posture. The paper gives the vest's height only (0.63 m), and vests and wearers
+differ, so the width is learned during the flight. While the VIP stands (the vest box's aspect h/w is
+within `aspect_tol` of its running median, and the box does not touch a side of the frame), each frame
+gives a sample of the vest's width by the pinhole model (paper Eq. final, applied to the box's width),
+
+    W_i = w_px,i * d_ref,i / f,
+
+with d_ref the height-based reference estimate of the same frame. W is the median of the last `window`
+samples, and then
+
+    d_width = f * W / w_px.
+
+The focal length cancels out (W * f = w_px * d_ref is what is learned), so no focal length enters.
+
+A VIP turned sideways shows a narrower vest, so this source reads far, while the height sources do
+not. Each source fails in a different posture, and the filter's `nearest` (the smallest credible
+recent source, controllers/kalman.py) holds the d_min rules on whichever one is right.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from neo_flight.errors import EstimationError
+from neo_flight.types import Box
+
+__all__ = ["VestWidthEstimator", "VEST_WIDTH_METHOD"]
+
+#: The method name of this source (estimates, filter measurements, metrics).
+VEST_WIDTH_METHOD = "vest_width"
+
+
+class VestWidthEstimator:
+    """Learns the vest's width while the VIP stands and gives distances from the box's width."""
+
+    def __init__(self, window: int = 450, min_samples: int = 30, aspect_tol: float = 0.08) -> None:
+        if window < 1 or min_samples < 1 or min_samples > window:
+            raise ValueError(f"need 1 <= min_samples ({min_samples}) <= window ({window})")
+        if not aspect_tol > 0.0:
+            raise ValueError(f"aspect_tol must be > 0, got {aspect_tol}")
+        self.window, self.min_samples, self.aspect_tol = int(window), int(min_samples), float(aspect_tol)
+        self._aspects: deque[float] = deque(maxlen=self.window)
+        self._widths: deque[float] = deque(maxlen=self.window)
+        self._width: float | None = None
+
+    @property
+    def width_times_focal(self) -> float | None:
+        """The learned vest width times the focal length (W * f, m px), or None before `min_samples`."""
+        return self._width
+
+    def aspect_change(self, box: Box) -> float:
+        """The box's aspect (h/w) against its running median, minus 1 (0 before any box): below
+        -`aspect_tol` the vest is foreshortened (bending, sitting), above +`aspect_tol` narrowed (turned)."""
+        if not self._aspects:
+            return 0.0
+        return box.aspect / float(np.median(self._aspects)) - 1.0
+
+    def standing(self, box: Box) -> bool:
+        """Whether the box's aspect (h/w) lies within `aspect_tol` of its running median."""
+        return abs(self.aspect_change(box)) <= self.aspect_tol
+
+    def posture(self, box: Box) -> str:
+        """"standing", "foreshortened" (shorter than it stands: the height sources read far) or
+        "narrowed" (narrower: turned, this source reads far), from `aspect_change`."""
+        change = self.aspect_change(box)
+        if change < -self.aspect_tol:
+            return "foreshortened"
+        return "narrowed" if change > self.aspect_tol else "standing"
+
+    def observe(self, box: Box, reference_m: float | None, frame_width: int, *, reliable: bool) -> bool:
+        """Fold in one frame's vest box and its height-based distance; True when it became a width sample.
+
+        Every box cut by neither side of the frame updates the aspect median (so a lasting change of
+        how the vest sits is learned); only a standing, reliable frame with a finite reference is a sample."""
+        if _cut_at_side(box, frame_width) or not (box.width > 0.0 and box.height > 0.0):
+            return False
+        accept = (reliable and reference_m is not None and math.isfinite(reference_m) and reference_m > 0.0
+                  and self.standing(box))
+        self._aspects.append(box.aspect)
+        if not accept:
+            return False
+        self._widths.append(box.width * float(reference_m))
+        if len(self._widths) >= self.min_samples:
+            self._width = float(np.median(self._widths))
+        return True
+
+    def distance(self, box: Box, frame_width: int) -> float:
+        """Forward distance, m, from the box's width; EstimationError when it cannot be read."""
+        if self._width is None:
+            raise EstimationError(f"vest width not learned yet ({len(self._widths)} of {self.min_samples} samples)")
+        if _cut_at_side(box, frame_width):
+            raise EstimationError("vest box cut by a side of the frame: its width is not the vest's")
+        if not box.width > 0.0:
+            raise EstimationError(f"vest box has no width ({box.as_tuple()})")
+        return self._width / box.width
+
+
+def _cut_at_side(box: Box, frame_width: int, margin_px: float = 2.0) -> bool:
+    return box.x1 <= margin_px or box.x2 >= frame_width - margin_px
