@@ -49,6 +49,9 @@ class VestWidthEstimator:
         self._aspects: deque[float] = deque(maxlen=self.window)
         self._widths: deque[float] = deque(maxlen=self.window)
         self._width: float | None = None
+        #: The median of `_aspects`, kept until the next box joins them (the pipeline asks `posture` and
+        #: then `observe` of every frame: one median of up to `window` values per frame, not two).
+        self._aspect_median: float | None = None
 
     @property
     def width_times_focal(self) -> float | None:
@@ -60,7 +63,9 @@ class VestWidthEstimator:
         -`aspect_tol` the vest is foreshortened (bending, sitting), above +`aspect_tol` narrowed (turned)."""
         if not self._aspects:
             return 0.0
-        return box.aspect / float(np.median(self._aspects)) - 1.0
+        if self._aspect_median is None:
+            self._aspect_median = float(np.median(self._aspects))
+        return box.aspect / self._aspect_median - 1.0
 
     def standing(self, box: Box) -> bool:
         """Whether the box's aspect (h/w) lies within `aspect_tol` of its running median."""
@@ -84,6 +89,7 @@ class VestWidthEstimator:
         accept = (reliable and reference_m is not None and math.isfinite(reference_m) and reference_m > 0.0
                   and self.standing(box))
         self._aspects.append(box.aspect)
+        self._aspect_median = None
         if not accept:
             return False
         self._widths.append(box.width * float(reference_m))
