@@ -23,20 +23,12 @@ from drivers.tello import TelloLink
 from neo_flight.config_timing import VehicleConfig
 from neo_flight.types import VelocityCommand
 from sim_sitl.tello_vehicle import TELLO_PARAMS, TelloVehicle
+from sitl_rig import wait
 
 #: Quicker take-offs for the test; the horizontal response (what is measured) is the emulator's own.
 FAST = replace(TELLO_PARAMS, takeoff_speed=2.0, land_speed=1.5, max_descent=2.0)
 #: Full forward stick: TelloLink's rc scale maps it to the SDK's 1 m/s ceiling.
 FULL_SPEED_MPS = 1.0
-
-
-def _wait_until(pred, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def _forward(veh: TelloVehicle) -> tuple[float, float]:
@@ -74,7 +66,7 @@ def test_stop_from_the_tello_ceiling_matches_the_envelope_model(flying):
     # The zero setpoint, handed to the link as the mission would; the stop is measured from here.
     for _ in range(3):
         link.send_velocity(VelocityCommand.zero())
-    assert _wait_until(lambda: abs(_forward(veh)[1]) < 0.01, timeout=3.0)
+    assert wait(lambda: abs(_forward(veh)[1]) < 0.01, timeout=3.0, period=0.01)
     stop_m = _forward(veh)[0] - x0
 
     model_m = stop_distance(v0, FAST.velocity_tau_s, FAST.max_accel_h)
