@@ -50,8 +50,11 @@ TARGET_BAND_MARGIN_M = 0.35
 #: Gain of the lag compensation on (v_des - measured speed): a tau loop then responds in tau / (1 + gain).
 LAG_GAIN = 1.5
 #: No reverse (blind) command while the VIP is not approaching and the held distance is at most this far
-#: inside d_target: the band allows it, and a drone backing on noise is late when the VIP sets off.
-REVERSE_DEADBAND_M = 0.5
+#: inside d_target: the band allows it, and a drone backing on noise is late when the VIP sets off. 0.8 m
+#: (down to 2.2 m held, the d_min back-off below 2.0 m unaffected): a VIP who stops at a kerb is often met
+#: at 2.3-2.5 m, and a drone still backing there at 0.5 m/s needs the firmware's 0.35 s dead time and its
+#: lag to turn round when the VIP walks off (`default` ideal, 20 s: band 0.92 with 0.5 m, 0.96 with 0.8 m).
+REVERSE_DEADBAND_M = 0.8
 #: The VIP counts as approaching below this own speed (m/s, negative = walking towards the drone).
 APPROACH_SPEED_MPS = -0.3
 #: Longest time step the slew limits accept (a stalled loop must not allow a huge jump).

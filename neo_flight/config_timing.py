@@ -4,16 +4,20 @@ The stopping envelope (controllers/envelope.py) reads both. Defaults for `vehicl
 ArduCopter SITL firmware's measured response (the real-autopilot issue's comparison table, speedup 1):
 
 * a 1 m/s body-velocity step reaches 63 % after 0.83 s -> `velocity_tau_s = 0.83` (the definition of a
-  first-order time constant);
-* a stop from 1 m/s after a zero setpoint falls below 0.1 m/s after 1.19 s. A first-order lag of 0.83 s
-  would need tau * ln(10) = 1.91 s, so the firmware brakes harder than the lag alone, close to constant
-  deceleration (sim_sitl/vehicle_tuning.py reproduces it with a 0.8 m/s^2 limit): dv = 0.9 m/s in
-  T = 1.19 s is a sustained dv / T = 0.76 m/s^2 -> `max_decel_mps2 = 0.76`. The envelope's model brakes at
-  this limit above the knee v = a * tau, so it must be the deceleration the vehicle SUSTAINS, not a peak:
-  the 1.5 m/s^2 peak of a triangular profile (the earlier default) made S_stop(1.4 m/s) 1.17 m where the
-  firmware-tuned vehicle needs about 1.27 m, and `dead_stop` at latency 0.4 s came within 1.96 m of the
-  VIP. With 0.76 the model stops slower and longer than the firmware at every speed (0.92 m from 1 m/s
-  against 0.74 m measured), i.e. on the safe side.
+  first-order time constant; 0.74-0.80 s in later runs, so 0.83 is the slow end);
+* `max_decel_mps2` is what makes the model's S_stop(v) (equation 2 there) bound the firmware's measured stop at
+  every speed the controller flies. `neo-flight sitl compare` stops the firmware from 0.3 to 2.0 m/s
+  (sim_sitl/vehicle_tuning.py has the sweep): 0.31 m from 0.5 m/s, 0.74 m from 1.0, 1.14 m from 1.4, 1.79 m
+  from 2.0. Its S/v rises from 0.55 to 0.89 s (a dead time, then firm braking), a shape no single (tau, a)
+  reproduces. With tau 0.83 s the model bounds every measured stop for a up to 1.4 m/s^2 (at 1.4 it is 3.6 %
+  over the firmware at 1.6 m/s and 1.3 % over the simulated airframe at 2 m/s). 1.2 m/s^2 keeps it at least
+  8 % over the firmware and 9.8 % over the simulated airframe from 0.3 to 2.0 m/s, for 3 cm more room at a
+  1.3 m/s walk than 1.4 would need -> `max_decel_mps2 = 1.2`. `tests/test_envelope_vehicle.py` checks the
+  bound against the simulated airframe, and `tests/test_sitl_compare.py` against the firmware, measured live.
+  The earlier 0.76 (1 -> 0.1 m/s in 1.19 s as a constant deceleration) put S_stop(1.3 m/s) at 1.37 m where the
+  firmware needs about 1.04 m: following a 1.3 m/s walk needed 4.04 m at 0.4 s reaction, outside the band;
+  it needs 3.79 m with 1.2. The 1.5 before that (the peak of a triangular profile) was flown against a
+  simulated airframe that braked at 0.8 m/s^2, weaker than the firmware above 1 m/s, and broke the rule there.
 """
 from __future__ import annotations
 
@@ -30,8 +34,9 @@ class VehicleConfig:
 
     velocity_tau_s: float = F(0.83, lo=0.0, lo_open=True, hi=5.0,
                               doc="s: time to 63 % of a velocity step (real ArduCopter SITL: 0.83 s)")
-    max_decel_mps2: float = F(0.76, lo=0.0, lo_open=True, hi=20.0,
-                              doc="m/s^2: sustained braking (ArduCopter stop 1 -> 0.1 m/s in 1.19 s: 0.9/1.19)")
+    max_decel_mps2: float = F(1.2, lo=0.0, lo_open=True, hi=20.0,
+                              doc="m/s^2: braking limit of the S_stop model, set so that it bounds the real "
+                                  "ArduCopter's measured stops from 0.3 to 2 m/s with >= 8 % to spare")
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,7 @@ filter:                  # VIP distance Kalman filter (constant velocity)
 
 vehicle:                 # the airframe's velocity response, for the stopping envelope (controllers/envelope.py)
   velocity_tau_s: 0.83   # s to 63 % of a velocity step (real ArduCopter SITL, speedup 1: 0.83 s)
-  max_decel_mps2: 0.76   # m/s^2 sustained braking (ArduCopter stops 1 -> 0.1 m/s in 1.19 s: 0.9 / 1.19)
+  max_decel_mps2: 1.2    # m/s^2: with velocity_tau_s the S_stop model bounds ArduCopter's measured stops (0.3-2 m/s) by >= 8 %
 
 perception:
   max_latency_s: 0.5     # s: an estimate older than this (capture to command) is not acted on: hold + cue

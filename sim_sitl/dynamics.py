@@ -9,6 +9,7 @@ World frame NED with the origin where the caller puts it; `home` is the take-off
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 
 from neo_flight.errors import InvalidInputError
@@ -29,6 +30,9 @@ class VehicleParams:
 
     #: Time constant of the horizontal velocity response, s.
     velocity_tau_s: float = 0.35
+    #: Dead time of the horizontal velocity target, s: a velocity setpoint starts to act this long after it
+    #: arrives (ArduCopter's jerk-limited command shaping looks like this from outside; 0 = at once).
+    response_delay_s: float = 0.0
     #: Time constant of the vertical velocity response, s.
     climb_tau_s: float = 0.3
     #: Horizontal acceleration limit, m/s^2 (also bounded by max_tilt).
@@ -157,6 +161,9 @@ class MulticopterModel:
         self._target_yaw: float | None = None
         self._touchdown_speed = 0.0
         self._wind = (0.0, 0.0, 0.0)
+        # response_delay_s: horizontal velocity targets waiting to act, (t_act, (kind, x, y)), and the acting one
+        self._pending_h: deque[tuple[float, tuple[str, float, float]]] = deque()
+        self._acting_h: tuple[str, float, float] = ("velocity_ned", 0.0, 0.0)
 
     # ------------------------------------------------------------------ inputs
     def sag_battery(self, drop_pct: float) -> None:
@@ -186,17 +193,31 @@ class MulticopterModel:
 
     def set_velocity_ned(self, vn: float, ve: float, vd: float, yaw_rate: float = 0.0) -> None:
         """Track a NED velocity (m/s) and a yaw rate (rad/s, positive clockwise from above)."""
-        self._target_v = (finite_number("vn", vn), finite_number("ve", ve), finite_number("vd", vd))
-        self._target_yaw_rate = finite_number("yaw_rate", yaw_rate)
-        self._target_yaw = None
-        self._control = "velocity_ned"
+        self._set_velocity("velocity_ned", (finite_number("vn", vn), finite_number("ve", ve), finite_number("vd", vd)),
+                           finite_number("yaw_rate", yaw_rate))
 
     def set_velocity_body(self, vx: float, vy: float, vz: float, yaw_rate: float = 0.0) -> None:
         """Track a velocity in the body-yaw frame (forward, right, down), re-rotated as the vehicle turns."""
-        self._target_v = (finite_number("vx", vx), finite_number("vy", vy), finite_number("vz", vz))
-        self._target_yaw_rate = finite_number("yaw_rate", yaw_rate)
+        self._set_velocity("velocity_body", (finite_number("vx", vx), finite_number("vy", vy), finite_number("vz", vz)),
+                           finite_number("yaw_rate", yaw_rate))
+
+    def _set_velocity(self, kind: str, target: tuple[float, float, float], yaw_rate: float) -> None:
+        """Velocity control: the vertical target and the yaw rate act at once, the horizontal target after
+        `response_delay_s` (queued with its frame, so a body target is rotated by the yaw when it acts)."""
+        delay = self.params.response_delay_s
+        if delay > 0.0:
+            if self._control not in ("velocity_ned", "velocity_body"):
+                # entering velocity control: until the first setpoint acts, keep the current velocity
+                self._pending_h.clear()
+                self._acting_h = ("velocity_ned", self._vel[0], self._vel[1])
+            entry = (kind, target[0], target[1])
+            last = self._pending_h[-1][1] if self._pending_h else self._acting_h
+            if entry != last:
+                self._pending_h.append((self._t + delay, entry))
+        self._target_v = target
+        self._target_yaw_rate = yaw_rate
         self._target_yaw = None
-        self._control = "velocity_body"
+        self._control = kind
 
     def set_position_target(
         self, north: float, east: float, down: float, yaw: float | None = None
@@ -276,13 +297,13 @@ class MulticopterModel:
         """Velocity target NED (m/s) and yaw-rate target (rad/s) from the active control."""
         p = self.params
         c = self._control
-        if c == "velocity_ned":
-            vn, ve, vd = self._target_v
-            return vn, ve, vd, self._target_yaw_rate
-        if c == "velocity_body":
-            fx, fy, fz = self._target_v
+        if c in ("velocity_ned", "velocity_body"):
+            kind, x, y = (c, self._target_v[0], self._target_v[1]) if p.response_delay_s <= 0.0 else self._acting()
+            vd = self._target_v[2]
+            if kind == "velocity_ned":
+                return x, y, vd, self._target_yaw_rate
             cy, sy = math.cos(self._yaw), math.sin(self._yaw)
-            return cy * fx - sy * fy, sy * fx + cy * fy, fz, self._target_yaw_rate
+            return cy * x - sy * y, sy * x + cy * y, vd, self._target_yaw_rate
         if c in ("position", "hold", "takeoff"):
             err = [self._target_pos[i] - self._pos[i] for i in range(3)]
             vn, ve = p.position_gain * err[0], p.position_gain * err[1]
@@ -302,6 +323,13 @@ class MulticopterModel:
         if c == "land":
             return 0.0, 0.0, p.land_speed, 0.0
         return 0.0, 0.0, 0.0, 0.0
+
+    def _acting(self) -> tuple[str, float, float]:
+        """The horizontal velocity target acting now: the newest queued one at least response_delay_s old."""
+        q = self._pending_h
+        while q and q[0][0] <= self._t + 1e-9:
+            self._acting_h = q.popleft()[1]
+        return self._acting_h
 
     def _substep(self, h: float) -> None:
         p = self.params

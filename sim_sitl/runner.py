@@ -35,6 +35,7 @@ from sim_sitl.metrics import compute_metrics
 from sim_sitl.latency import with_latency
 from sim_sitl.render import DronePose, Renderer, RenderResult
 from sim_sitl.scenario import Scenario, load_scenario
+from sim_sitl.vehicle_tuning import with_response
 from sim_sitl.sim_calibration import calibrate_in_sim
 from sim_sitl.sim_perception import SimDetector
 from sim_sitl.realistic.profile import make_sim_perception
@@ -215,8 +216,7 @@ class SimRunner(TruthRecorder):
     def _place_model(self, n0: float, e0: float, yaw0: float) -> None:
         d = self.scenario.drone
         params = dataclasses.replace(self.vehicle.model.params, battery_start_pct=d.battery_pct)
-        if d.velocity_tau_s is not None:
-            params = dataclasses.replace(params, velocity_tau_s=d.velocity_tau_s)
+        params = with_response(params, d.velocity_tau_s)
         if d.drain_scale != 1.0:
             params = dataclasses.replace(
                 params,

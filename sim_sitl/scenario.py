@@ -84,8 +84,10 @@ class DroneStart:
     battery_pct: float = F(100.0, lo=0.0, hi=100.0)
     #: Battery drain multiplier on the vehicle model's own drain.
     drain_scale: float = F(1.0, lo=0.0)
-    #: The simulated vehicle's horizontal velocity time constant, s (VehicleParams.velocity_tau_s);
-    #: null keeps the vehicle model's own. Real ArduCopter SITL: 0.83 s to 63 % of a step.
+    #: The simulated vehicle's horizontal velocity time constant, s (VehicleParams.velocity_tau_s): the
+    #: vehicle then responds as a first-order lag of this time constant (no dead time) with the airframe's
+    #: acceleration limit; null keeps the airframe's own tuned response (sim_sitl/vehicle_tuning.py).
+    #: Real ArduCopter SITL: 0.74-0.83 s to 63 % of a 1 m/s step.
     velocity_tau_s: float | None = F(None, lo=0.0, lo_open=True, hi=5.0)
 
 

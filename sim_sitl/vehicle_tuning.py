@@ -1,30 +1,50 @@
 """The simulated MAVLink vehicle's response, tuned to the real ArduCopter firmware.
 
 Measured with `neo-flight sitl compare` on ArduCopter SITL (../shared/sitl in the test material, ArduPilot
-master 2025-07-21, `--model +`, copter.parm defaults) at speedup 1 on the project's 2-core machine, shared
-with other jobs (measured autopilot speedup 0.98), 2026-12-15. Firmware figures (autopilot clock):
-take-off to 1.8 m 5.40 s; 1 m/s body step to 63 % 0.80 s; stop from 1 m/s to < 0.1 m/s 1.20 s over
-0.74 m; last setpoint to < 0.05 m/s 4.40 s; LAND to disarmed 6.30 s. The README's comparison table gives
-the simulated vehicle's figures with these parameters beside them.
+master 2025-07-21, `--model +`, copter.parm defaults) at speedup 1 on the project's 2-core machine (measured
+autopilot speedup 0.99), 2026-12-24, autopilot clock. Firmware figures: take-off to 1.8 m 5.26 s; LAND to
+disarmed 6.96 s; last setpoint (GUID_TIMEOUT 3 s) to < 0.05 m/s 4.44 s; and the stop sweep, a step from
+hover to v, 3 s at v, then zero setpoints:
 
-The point-mass model reproduces the firmware's accel-limited velocity loop with a short lag and a low
-horizontal acceleration limit (the firmware's stop is close to constant deceleration, not exponential):
-velocity_tau_s 0.30 s with max_accel_h 0.8 m/s^2 gives 0.79 s to 63 % and a 1.21 s stop over 0.65 m.
+    v, m/s                         0.3   0.5   0.8   1.0   1.2   1.4   1.6   1.8   2.0
+    step to v, time to 63 %, s     0.66  0.68  0.72  0.76  0.78  0.82  0.84  0.86  0.90
+    stop, time to < 0.1 m/s, s     0.60  0.82  1.08  1.20  1.32  1.44  1.56  1.72  1.82
+    stop, distance, m              0.17  0.31  0.56  0.74  0.93  1.14  1.35  1.58  1.79
+
+The firmware's stop is neither exponential (S/v would be constant) nor constant deceleration (S would grow as
+v^2): S/v rises from 0.55 s to 0.89 s, which is a dead time followed by firm braking (ArduCopter shapes its
+velocity target with a jerk limit before the acceleration limit acts). The point-mass model reproduces it with
+a response delay, a short lag and an acceleration limit, fitted over the sweep (grid search, largest relative
+error): response_delay_s 0.35 s, velocity_tau_s 0.30 s, max_accel_h 1.8 m/s^2 give stop distances within
+-5 % .. +6 % of the firmware's from 0.5 to 2.0 m/s (+12 % at 0.3 m/s, 2 cm), stop times within -12 % .. +13 %
+and step times within -8 % .. +18 %. The README's comparison table has both columns. The earlier tuning
+(lag 0.30 s, 0.8 m/s^2, no delay) matched only the 1 m/s stop: from 2 m/s it needed 2.5 m where the firmware
+needs 1.8 m, and from 0.5 m/s 0.19 m where the firmware needs 0.31 m.
 """
 from __future__ import annotations
 
 from sim_sitl.dynamics import VehicleParams, with_params
 
-__all__ = ["ARDUCOPTER_SITL_PARAMS", "ARDUCOPTER_LAND_DISARM_S"]
+__all__ = ["ARDUCOPTER_SITL_PARAMS", "ARDUCOPTER_LAND_DISARM_S", "with_response"]
 
 #: Dynamics of the ArduCopter-like flavour (see the module docstring for where each number comes from).
 ARDUCOPTER_SITL_PARAMS: VehicleParams = with_params(
     VehicleParams(),
-    velocity_tau_s=0.30,   # with max_accel_h: 0.79 s to 63 % (firmware 0.80 s)
-    max_accel_h=0.8,       # stop 1 -> 0.1 m/s in 1.21 s over 0.65 m (firmware 1.20 s, 0.74 m)
-    takeoff_speed=0.35,    # 1.8 m in about 5.2 s (firmware 5.40 s; ArduCopter spools up, then climbs softly)
+    response_delay_s=0.35,  # with the lag and the limit: the firmware's stop sweep (module docstring)
+    velocity_tau_s=0.30,
+    max_accel_h=1.8,
+    takeoff_speed=0.35,    # 1.8 m in about 5.2 s (firmware 5.26 s; ArduCopter spools up, then climbs softly)
     land_speed=0.5,        # ArduCopter's LAND_SPEED default, 50 cm/s
 )
 #: Seconds from touchdown to the disarm in LAND (ArduCopter's land detector, then disarm): 6.3 s in all
 #: from 1.8 m with the 3.6 s descent at 0.5 m/s.
 ARDUCOPTER_LAND_DISARM_S = 2.0
+
+
+def with_response(params: VehicleParams, velocity_tau_s: float | None) -> VehicleParams:
+    """The airframe a scenario flies: `params` as tuned, or, where the scenario names a response
+    (`drone.velocity_tau_s`), a first-order lag of that time constant with no dead time and the airframe's
+    acceleration limit (the named response replaces the tuned one, dead time included)."""
+    if velocity_tau_s is None:
+        return params
+    return with_params(params, velocity_tau_s=float(velocity_tau_s), response_delay_s=0.0)

@@ -41,8 +41,9 @@ def test_short_realistic_flight_cues_only_real_objects(tmp_path):
 def test_bend_onset_keeps_2m_on_the_true_distance():
     """`adversarial` seed 2 (realistic), the bend's onset: the VIP stops walking to bend while the drone flies at
     1.35 m/s and every source reads 10-60 % far at once (the vest box shrinks, Neo drifts). With the stopping
-    envelope braking at a peak 1.5 m/s^2 the firmware-like vehicle does not sustain, the true distance fell to
-    1.92-1.95 m; with the sustained 0.76 m/s^2 (neo_flight/config_timing.py) it keeps the 2 m rule."""
+    envelope braking at 1.5 m/s^2 against a simulated airframe that braked at only 0.8 m/s^2, the true distance
+    fell to 1.92-1.95 m. It keeps the 2 m rule with the airframe matched to the firmware's stop sweep and the
+    envelope's 1.2 m/s^2, which bounds that sweep (neo_flight/config_timing.py)."""
     runner = SimRunner(RunOptions(scenario="adversarial", seed=2, duration=14.0, errors="realistic", plots=False))
     m = runner.run()
     rep = check_rule(runner.records, 2.0)

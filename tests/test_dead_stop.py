@@ -81,9 +81,9 @@ def test_default_walk_with_real_delays_keeps_the_rule(seed):
 
 
 @pytest.mark.long
-@pytest.mark.xfail(strict=True, reason="issue 13 is open: with the firmware's sustained braking "
-                                       "(vehicle.max_decel_mps2 0.76 m/s^2) the envelope cannot follow the 1.3 m/s "
-                                       "segment inside 4 m at 0.2 s latency: band 0.70-0.84 over seeds 0-4 (README)")
+@pytest.mark.xfail(strict=True, reason="issue 13 is open: at 0.2 s latency the stopping envelope needs about 3.8 m "
+                                       "to follow the 1.3 m/s segment, and the drone lags past 4 m each time the VIP "
+                                       "sets off from a stop: band 0.89-0.94 over seeds 0-4 (README)")
 @pytest.mark.parametrize("seed", range(5))
 def test_default_walk_with_real_delays_stays_in_band(seed):
     m, _, _ = _default_walk(seed)

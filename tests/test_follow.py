@@ -124,8 +124,11 @@ def test_forward_when_far_backward_when_close_in_band():
         far = ctrl.update(_track(k * DT, 3.8), 0.0, _tel(k * DT))
     assert far.vx > 0.3 and far.reason.startswith("follow")  # the stopping envelope may cap it at 3.8 m
     ctrl.reset()
+    # nearer than the reverse deadband (follow.REVERSE_DEADBAND_M inside d_target), still above d_min
+    close = CFG.d_target - follow_mod.REVERSE_DEADBAND_M - 0.1
+    assert close > CFG.d_min
     for k in range(60):
-        near = ctrl.update(_track(k * DT, 2.3), 0.0, _tel(k * DT))
+        near = ctrl.update(_track(k * DT, close), 0.0, _tel(k * DT))
     assert -CFG.backoff_speed <= near.vx < 0.0
 
 

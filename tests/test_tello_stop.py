@@ -7,7 +7,7 @@ constant or braking limit. The emulator's airframe (`TELLO_PARAMS`: velocity_tau
 
 1. the envelope's model form: from the emulator's own airframe figures, S_stop(v) predicts the stop measured
    through the link, within one stream period of transport (v * period) and 15 %;
-2. the configured default airframe (vehicle.velocity_tau_s 0.83 s, vehicle.max_decel_mps2 0.76 m/s^2, from the
+2. the configured default airframe (vehicle.velocity_tau_s 0.83 s, vehicle.max_decel_mps2 1.2 m/s^2, from the
    real ArduCopter firmware) is on the safe side for the Tello: its S_stop is at least the measured stop.
 """
 from __future__ import annotations

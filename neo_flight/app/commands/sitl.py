@@ -37,6 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("url", help="mavutil URL of a freshly started copter, e.g. tcp:127.0.0.1:5760")
     c.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto")
     c.add_argument("--json", action="store_true", help="print the figures as JSON instead of a table")
+    c.add_argument("--stop-speeds", type=_speeds, default=None, metavar="V1,V2,...",
+                   help="speeds of the stop sweep, m/s (default 0.5,1,1.4,2; '' for none)")
     c.set_defaults(func=run_compare)
     t = sub.add_parser("tello", help="a Tello SDK 2.0 emulator")
     t.add_argument("--host", default="127.0.0.2", help="address to listen on (default 127.0.0.2)")
@@ -88,9 +90,26 @@ def run_compare(args: argparse.Namespace) -> int:
 
     print(f"measuring {args.url} (fresh boot expected; takes about a minute of the autopilot's time)",
           file=sys.stderr)
-    figures = measure(args.url, autopilot=args.autopilot)
+    from neo_flight.app.commands.sitl_compare import STOP_SPEEDS
+
+    speeds = STOP_SPEEDS if args.stop_speeds is None else args.stop_speeds
+    figures = measure(args.url, autopilot=args.autopilot, stop_speeds=speeds)
     print(to_json(figures) if args.json else format_table({args.url: figures}))
     return 0
+
+
+def _speeds(text: str) -> tuple[float, ...]:
+    """'0.5,1,1.4' -> (0.5, 1.0, 1.4): each in (0, 5] m/s."""
+    try:
+        speeds = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of speeds in m/s: {text!r} (e.g. 0.5,1,1.4,2)") from None
+    from neo_flight.app.commands.sitl_compare import stop_speed_problem
+
+    problem = stop_speed_problem(speeds)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return speeds
 
 
 def run_tello(args: argparse.Namespace) -> int:

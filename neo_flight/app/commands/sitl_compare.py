@@ -5,19 +5,24 @@ mean the same at any SITL speedup and on a loaded machine. The rows are those th
 tuned against (README, "Simulated vehicle against the real firmware"):
 first position after boot, armable in GUIDED, take-off to 1.8 m, 1 m/s body step to 63 %, stop from 1 m/s
 after a zero setpoint (time to < 0.1 m/s and distance travelled), last setpoint to < 0.05 m/s (the
-autopilot's own velocity timeout), LAND to disarmed.
+autopilot's own velocity timeout), LAND to disarmed. Then a stop sweep (`STOP_SPEEDS`): from each speed, the
+step's time to 63 %, and the stop's time to < 0.1 m/s and distance, which the stopping envelope's S_stop(v)
+must bound at every speed the controller may fly (controllers/envelope.py).
 """
 from __future__ import annotations
 
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Sequence
 
 from neo_flight.types import VelocityCommand
 
-__all__ = ["Figures", "measure", "format_table", "ROWS"]
+__all__ = ["Figures", "StopFigure", "measure", "format_table", "ROWS", "STOP_SPEEDS", "stop_speed_problem"]
+
+#: Speeds of the stop sweep, m/s: walking speeds and the follow controller's 2 m/s limit.
+STOP_SPEEDS = (0.5, 1.0, 1.4, 2.0)
 
 #: (key, row label) in the order of the README table.
 ROWS = (
@@ -43,6 +48,18 @@ class Figures:
     guided_timeout_s: float = math.nan
     land_to_disarm_s: float = math.nan
     speedup: float = math.nan
+    stop_sweep: list["StopFigure"] = field(default_factory=list)
+
+
+@dataclass
+class StopFigure:
+    """One speed of the stop sweep: step from hover to `speed_mps`, then a zero setpoint."""
+
+    speed_mps: float
+    step63_s: float = math.nan
+    speed_at_stop_mps: float = math.nan
+    stop_s: float = math.nan
+    distance_m: float = math.nan
 
 
 class _Probe:
@@ -88,7 +105,34 @@ def _stream(link: Any, cmd: VelocityCommand, period_s: float) -> Callable[[], No
     return send
 
 
-def _flight(p: _Probe, f: Figures, alt: float) -> None:
+def _stop(p: _Probe) -> tuple[float, float]:
+    """Zero setpoints from here on: (time to < 0.1 m/s, distance travelled until < 0.02 m/s), then 2 s of hover."""
+    link = p.link
+    pos0 = link.telemetry().position
+    link.send_setpoint_once(VelocityCommand.zero())
+    t0 = p.t()
+    stop = _stream(link, VelocityCommand.zero(), 0.1)
+    stop_s = p.until(lambda: p.speed() < 0.1, stop) - t0
+    p.until(lambda: p.speed() < 0.02, stop)
+    distance = math.dist(link.telemetry().position[:2], pos0[:2])
+    p.hold_for(2.0, stop)
+    return stop_s, distance
+
+
+def _sweep_point(p: _Probe, v: float) -> StopFigure:
+    """Step to v m/s forward, fly 3 s more at it, then stop (`_stop`)."""
+    go = _stream(p.link, VelocityCommand(v, 0.0, 0.0, 0.0), 0.1)
+    go()
+    t0 = p.t()
+    out = StopFigure(speed_mps=v)
+    out.step63_s = p.until(lambda: p.speed() >= 0.63 * v, go) - t0
+    p.hold_for(3.0, go)  # steady by then (the 1 m/s step settles within about 2 s)
+    out.speed_at_stop_mps = p.speed()
+    out.stop_s, out.distance_m = _stop(p)
+    return out
+
+
+def _flight(p: _Probe, f: Figures, alt: float, stop_speeds: Sequence[float]) -> None:
     link = p.link
     one = VelocityCommand(1.0, 0.0, 0.0, 0.0)
     t0 = p.t()
@@ -100,28 +144,35 @@ def _flight(p: _Probe, f: Figures, alt: float) -> None:
     t0 = p.t()
     f.step63_s = p.until(lambda: p.speed() >= 0.63, go) - t0
     p.hold_for(3.0, go)
-    pos0 = link.telemetry().position
-    link.send_setpoint_once(VelocityCommand.zero())
-    t0 = p.t()
-    stop = _stream(link, VelocityCommand.zero(), 0.1)
-    f.stop_s = p.until(lambda: p.speed() < 0.1, stop) - t0
-    p.until(lambda: p.speed() < 0.02, stop)
-    f.stop_distance_m = math.dist(link.telemetry().position[:2], pos0[:2])
-    p.hold_for(2.0, stop)
+    f.stop_s, f.stop_distance_m = _stop(p)
     go = _stream(link, one, 0.1)
     p.until(lambda: p.speed() >= 0.95, go)
     p.hold_for(2.0, go)
     t_last = p.t()
     link.send_setpoint_once(one)  # the last one: now only the autopilot's own timeout stops it
     f.guided_timeout_s = p.until(lambda: p.speed() < 0.05) - t_last
+    p.hold_for(1.0, _stream(link, VelocityCommand.zero(), 0.1))
+    for v in stop_speeds:
+        f.stop_sweep.append(_sweep_point(p, v))
     t0 = p.t()
     link.land()
     f.land_to_disarm_s = p.until(lambda: not link.telemetry().armed) - t0
 
 
+def stop_speed_problem(speeds: Sequence[float]) -> str | None:
+    """Why `speeds` cannot be a stop sweep (each must lie in (0, 5] m/s), or None."""
+    bad = [v for v in speeds if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 < v <= 5.0)]
+    return f"stop sweep speeds must lie in (0, 5] m/s, got {bad}" if bad else None
+
+
 def measure(url: str, *, autopilot: str = "auto", alt: float = 1.8, wall_limit_s: float = 180.0,
-            link_factory: Callable[..., Any] | None = None) -> Figures:
-    """Connect to a freshly started copter on `url`, fly the figures' manoeuvres and return them."""
+            link_factory: Callable[..., Any] | None = None, stop_speeds: Sequence[float] = STOP_SPEEDS) -> Figures:
+    """Connect to a freshly started copter on `url`, fly the figures' manoeuvres and return them.
+
+    `stop_speeds` (m/s, each in (0, 5]) are the stop sweep's speeds; empty: no sweep."""
+    problem = stop_speed_problem(stop_speeds)
+    if problem:
+        raise ValueError(problem)
     if link_factory is None:
         from neo_flight.app.wiring import make_link
         from neo_flight.config import LinkConfig
@@ -141,7 +192,7 @@ def measure(url: str, *, autopilot: str = "auto", alt: float = 1.8, wall_limit_s
         f.first_position_s = p.until(lambda: math.isfinite(link.telemetry().position[0]))
         link.arm(timeout=wall_limit_s)
         f.armable_s = p.t()
-        _flight(p, f, alt)
+        _flight(p, f, alt, tuple(float(v) for v in stop_speeds))
         f.speedup = (p.t() - a0) / max(time.monotonic() - w0, 1e-6)
     finally:
         link.close()
@@ -158,9 +209,30 @@ def format_table(columns: dict[str, Figures]) -> str:
             v = getattr(columns[n], key)
             cells.append("--" if not math.isfinite(v) else f"{v:.2f}")
         out.append(f"| {label} | " + " | ".join(cells) + " |")
+    speeds = sorted({s.speed_mps for fig in columns.values() for s in fig.stop_sweep})
+    for v in speeds:
+        for key, label in (("step63_s", f"step to {v:g} m/s, time to 63 %, s"),
+                           ("stop_s", f"stop from {v:g} m/s, to < 0.1 m/s, s"),
+                           ("distance_m", f"stop from {v:g} m/s, distance, m")):
+            cells = []
+            for n in names:
+                hit = [s for s in columns[n].stop_sweep if s.speed_mps == v]
+                x = getattr(hit[0], key) if hit else math.nan
+                cells.append("--" if not math.isfinite(x) else f"{x:.2f}")
+            out.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
+def _json_value(v: Any) -> Any:
+    if isinstance(v, float):
+        return None if not math.isfinite(v) else round(v, 3)
+    if isinstance(v, list):
+        return [_json_value(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _json_value(x) for k, x in v.items()}
+    return v
+
+
 def to_json(figures: Figures) -> str:
-    return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else round(v, 3))
-                       for k, v in asdict(figures).items()}, indent=2)
+    """The figures as JSON (NaN as null; the sweep as a list of objects)."""
+    return json.dumps(_json_value(asdict(figures)), indent=2)

@@ -1,0 +1,119 @@
+"""The stopping envelope's S_stop model (controllers/envelope.py, the flight config's `vehicle` defaults) against
+the simulated vehicles the closed-loop tests fly, and the simulated airframe's dead time.
+
+The airframe (sim_sitl/vehicle_tuning.py) was fitted to the real ArduCopter firmware's stop sweep; the firmware
+itself is checked against the model in tests/test_sitl_compare.py, measured live. Here: the model's S_stop(v)
+is at least the distance the simulated vehicle travels after a zero setpoint, at every speed the follow
+controller may fly (up to follow.max_speed), for the tuned airframe and for each response the dead-stop grid
+names (drone.velocity_tau_s 0.15, 0.35, 0.8 s). If it were not, the 2 m rule tests would prove nothing.
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from controllers.envelope import stop_distance
+from neo_flight.config import FollowConfig
+from neo_flight.config_timing import VehicleConfig
+from sim_sitl.dynamics import MulticopterModel, VehicleParams
+from sim_sitl.vehicle_tuning import ARDUCOPTER_SITL_PARAMS, with_response
+
+DT = 0.01
+
+
+def _hovering(params: VehicleParams) -> MulticopterModel:
+    m = MulticopterModel(params)
+    m.arm()
+    m.takeoff(1.8)
+    for _ in range(int(8.0 / DT)):
+        m.step(DT)
+    assert m.state.altitude > 1.7
+    return m
+
+
+def _stop_distance(params: VehicleParams, v: float) -> float:
+    """Distance flown after zero body-velocity setpoints from a steady v m/s (setpoints every 10 ms)."""
+    m = _hovering(params)
+    for _ in range(int(5.0 / DT)):
+        m.set_velocity_body(v, 0.0, 0.0, 0.0)
+        m.step(DT)
+    assert m.state.velocity[0] == pytest.approx(v, rel=0.01)
+    n0 = m.state.position[0]
+    for _ in range(int(6.0 / DT)):
+        m.set_velocity_body(0.0, 0.0, 0.0, 0.0)
+        m.step(DT)
+    assert abs(m.state.velocity[0]) < 0.01
+    return m.state.position[0] - n0
+
+
+SPEEDS = [round(0.2 * i, 1) for i in range(1, int(FollowConfig().max_speed / 0.2) + 1)]
+
+
+@pytest.mark.parametrize("tau", [None, 0.15, 0.35, 0.8], ids=["airframe", "lag0.15", "lag0.35", "lag0.8"])
+def test_the_envelope_model_bounds_every_simulated_stop(tau):
+    cfg = VehicleConfig()
+    params = with_response(ARDUCOPTER_SITL_PARAMS, tau)
+    short = []
+    for v in SPEEDS:
+        measured = _stop_distance(params, v)
+        model = stop_distance(v, cfg.velocity_tau_s, cfg.max_decel_mps2)
+        if model < measured:
+            short.append((v, round(model, 3), round(measured, 3)))
+    assert not short, f"S_stop model shorter than the vehicle's stop (v, model, vehicle): {short}"
+
+
+def test_a_velocity_setpoint_acts_after_the_dead_time():
+    params = ARDUCOPTER_SITL_PARAMS
+    delay = params.response_delay_s
+    assert delay > 0.0
+    m = _hovering(params)
+    t0 = m.t
+    moved_at = None
+    while m.t - t0 < 2.0:
+        m.set_velocity_body(1.0, 0.0, 0.0, 0.0)
+        m.step(DT)
+        if moved_at is None and m.state.velocity[0] > 1e-6:
+            moved_at = m.t - t0
+    assert moved_at is not None and delay - DT <= moved_at <= delay + 2 * DT
+    # a stop acts after the same dead time: the vehicle still speeds up towards 1 m/s meanwhile
+    v0 = m.state.velocity[0]
+    t1 = m.t
+    while m.t - t1 < delay - 2 * DT:
+        m.set_velocity_body(0.0, 0.0, 0.0, 0.0)
+        m.step(DT)
+        assert m.state.velocity[0] >= v0 - 1e-9
+    # the vertical target and the yaw rate are not delayed
+    m.set_velocity_body(0.0, 0.0, -0.5, 0.5)
+    for _ in range(10):
+        m.step(DT)
+    assert m.state.velocity[2] < -0.05 and m.state.yaw_rate > 0.05
+
+
+def test_a_body_setpoint_is_rotated_by_the_heading_when_it_acts():
+    m = _hovering(ARDUCOPTER_SITL_PARAMS)
+    m.set_velocity_body(0.0, 0.0, 0.0, math.radians(90.0))  # turn first (yaw rate is not delayed)
+    while m.state.yaw < math.radians(89.0):
+        m.step(DT)
+    for _ in range(int(4.0 / DT)):
+        m.set_velocity_body(1.0, 0.0, 0.0, 0.0)
+        m.step(DT)
+    vn, ve, _ = m.state.velocity
+    yaw = m.state.yaw
+    assert yaw > math.radians(80.0)
+    assert vn == pytest.approx(math.cos(yaw), abs=0.02) and ve == pytest.approx(math.sin(yaw), abs=0.02)
+
+
+def test_hold_brakes_at_once_and_no_delay_keeps_the_old_response():
+    m = _hovering(ARDUCOPTER_SITL_PARAMS)
+    for _ in range(int(4.0 / DT)):
+        m.set_velocity_body(1.0, 0.0, 0.0, 0.0)
+        m.step(DT)
+    v0 = m.state.velocity[0]
+    m.hold()
+    m.step(0.05)
+    assert m.state.velocity[0] < v0  # position hold is not a velocity setpoint: no dead time
+    quick = _hovering(with_response(ARDUCOPTER_SITL_PARAMS, 0.3))
+    quick.set_velocity_body(1.0, 0.0, 0.0, 0.0)
+    quick.step(DT)
+    assert quick.state.velocity[0] > 0.0
