@@ -59,8 +59,9 @@ class ModelsConfig:
     detector_tile_px: int = F(0, lo=0)
     detector_tile_overlap: float = F(0.25, lo=0.0, hi=0.9)
     #: Each tile runs once per this interval (s), spread over the frames (0 = every tile, every frame);
-    #: the whole frame runs every frame.
-    detector_tile_interval_s: float = F(0.0, lo=0.0)
+    #: the whole frame runs every frame. 0.2 s refreshes obstacles at the 5 Hz they need: YOLOX-nano + PyDNet
+    #: with 320-px tiles on 2 cores gave VIP estimates at 8.4 Hz with every tile every frame, 26 Hz with 0.2 s.
+    detector_tile_interval_s: float = F(0.2, lo=0.0)
     #: "vest" finds the VIP by their hazard vest's colour; "detector" uses a VIP class of the detector.
     vip_detector: str = F("vest", choices=("vest", "detector"))
     vip_class: str = "vip"

@@ -33,7 +33,7 @@ models:                  # never downloaded: paths to ONNX files you bring (see 
   depth_thread: false          # run the depth net in its own thread at its own rate (newest frame)
   detector_tile_px: 0          # tiled detection for small obstacles: tile side in frame px (0 = off)
   detector_tile_overlap: 0.25  # overlap of neighbouring tiles (fraction of the tile)
-  detector_tile_interval_s: 0.0  # each tile once per this interval, spread over the frames (0 = all, every frame); the whole frame runs every frame
+  detector_tile_interval_s: 0.2  # each tile once per this interval, spread over the frames (0 = all, every frame); the whole frame runs every frame
   vip_detector: vest     # vest: colour detector, needs no weights | detector: a VIP class of the detector
   vip_class: vip
   reid: null             # person re-identification ONNX (optional identity check)
