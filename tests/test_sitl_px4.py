@@ -99,3 +99,87 @@ def test_px4_offboard_loss_is_the_firmwares_failsafe(px4):
         assert watcher.telemetry().landed
     finally:
         watcher.close()
+
+
+# ---------------------------------------------------------------- `sitl compare` on PX4
+# PX4 flies SET_POSITION_TARGET_LOCAL_NED only in OFFBOARD (mavlink_receiver publishes the trajectory setpoint
+# only when nav_state is OFFBOARD); after AUTO.TAKEOFF it loiters, so the compare's step must enter OFFBOARD
+# first, or PX4 never reaches 0.63 m/s.
+
+class _FakePx4Link:
+    """Enough of a link for sitl_compare._velocity_mode: OFFBOARD once >= 1 s of streamed setpoints arrived."""
+
+    autopilot = "px4"
+
+    def __init__(self) -> None:
+        self.t0 = time.monotonic()
+        self.mode = "AUTO.LOITER"
+        self.streamed: list[float] = []
+        self.once = 0
+
+    @property
+    def autopilot_time_s(self) -> float:
+        return time.monotonic() - self.t0
+
+    def telemetry(self):
+        from types import SimpleNamespace
+        return SimpleNamespace(mode=self.mode, velocity=(0.0, 0.0, 0.0), position=(0.0, 0.0, 0.0))
+
+    def send_velocity(self, cmd: VelocityCommand) -> None:
+        self.streamed.append(self.autopilot_time_s)
+        if self.streamed[-1] - self.streamed[0] >= 1.0:
+            self.mode = "OFFBOARD"
+
+    def send_setpoint_once(self, cmd: VelocityCommand) -> None:
+        self.once += 1
+
+
+def test_compare_enters_offboard_before_a_px4_step():
+    from neo_flight.app.commands.sitl_compare import _Probe, _velocity_mode
+
+    link = _FakePx4Link()
+    _velocity_mode(_Probe(link, wall_limit_s=10.0))
+    assert link.mode == "OFFBOARD"
+    gaps = [b - a for a, b in zip(link.streamed, link.streamed[1:])]
+    assert gaps and max(gaps) < 0.5  # a >= 2 Hz stream, as PX4 needs before it accepts OFFBOARD
+    assert link.once >= 5  # then about 1 s of zero hover in OFFBOARD before the step is timed
+    link.autopilot = "ardupilot"  # GUIDED flies setpoints as they come: nothing to do
+    link.mode, n = "GUIDED", len(link.streamed)
+    _velocity_mode(_Probe(link, wall_limit_s=1.0))
+    assert len(link.streamed) == n and link.mode == "GUIDED"
+
+
+@pytest.mark.long
+def test_compare_flies_its_step_on_the_simulated_px4():
+    """MavlinkVehicle(autopilot="px4") ignores setpoints outside OFFBOARD, as PX4 does: the step row is finite."""
+    from neo_flight.app.commands.sitl_compare import measure
+    from sim_sitl.mavlink_vehicle import MavlinkVehicle
+
+    veh = MavlinkVehicle("tcpin:127.0.0.1:0", autopilot="px4", time_to_ready=2.0)
+    veh.start()
+    try:
+        f = measure(f"tcp:127.0.0.1:{veh.port}", autopilot="px4", wall_limit_s=60.0, stop_speeds=(1.0,))
+    finally:
+        veh.close()
+    assert 0.0 < f.step63_s < 2.0 and math.isfinite(f.stop_s) and math.isfinite(f.guided_timeout_s)
+    assert len(f.stop_sweep) == 1 and 0.0 < f.stop_sweep[0].step63_s < 2.0
+    assert math.isfinite(f.land_to_disarm_s)
+
+
+@pytest.mark.long
+def test_compare_flies_its_step_on_px4_sih(tmp_path):
+    """The real firmware: before the fix the step never reached 0.63 m/s (PX4 stayed in AUTO.LOITER)."""
+    from neo_flight.app.commands.sitl_compare import measure
+
+    need_px4()
+    sitl = Px4Sitl(tmp_path, instance=7)
+    try:
+        sitl.start()
+        f = measure(sitl.url, autopilot="px4", wall_limit_s=90.0, stop_speeds=(),
+                    link_factory=lambda url, **kw: MavlinkLink(url, target_system=sitl.system_id, **kw))
+    finally:
+        sitl.stop()
+    # Measured 1.02 s (2026-12-24): SIH's linear drag (SIH_KDV 1 N/(m/s), SIH_MASS 1 kg) against PX4's velocity
+    # loop (MPC_XY_VEL_P_ACC 1.8) leaves 1.8/2.8 = 0.64 m/s before the integrator: 63 % is reached, slowly.
+    assert 0.0 < f.step63_s < 3.0
+    assert math.isfinite(f.stop_s) and math.isfinite(f.takeoff_s)

@@ -8,6 +8,11 @@ after a zero setpoint (time to < 0.1 m/s and distance travelled), last setpoint 
 autopilot's own velocity timeout), LAND to disarmed. Then a stop sweep (`STOP_SPEEDS`): from each speed, the
 step's time to 63 %, and the stop's time to < 0.1 m/s and distance, which the stopping envelope's S_stop(v)
 must bound at every speed the controller may fly (controllers/envelope.py).
+
+PX4 flies a velocity setpoint only in OFFBOARD (it loiters after AUTO.TAKEOFF), so every step is preceded by
+`_velocity_mode` (a zero stream until OFFBOARD shows, then 1 s of zero hover); and since PX4's answer to our
+silence is its offboard-loss failsafe (Position, which without RC descends and lands), the sweep flies before
+the guided-timeout row there, and that row is NaN when the speed never reads < 0.05 m/s within 10 s.
 """
 from __future__ import annotations
 
@@ -77,12 +82,17 @@ class _Probe:
         v = self.link.telemetry().velocity
         return math.hypot(v[0], v[1]) if math.isfinite(v[0]) else math.nan
 
-    def until(self, pred: Callable[[], bool], every: Callable[[], None] | None = None) -> float:
-        """Autopilot time at which `pred` first holds (calling `every` meanwhile, at ~50 Hz)."""
+    def until(self, pred: Callable[[], bool], every: Callable[[], None] | None = None,
+              within_s: float = math.inf) -> float:
+        """Autopilot time at which `pred` first holds (calling `every` meanwhile, at ~50 Hz); TimeoutError
+        after `wall_limit_s` wall seconds, or after `within_s` seconds of the autopilot's clock."""
         deadline = time.monotonic() + self.wall_limit_s
+        t_end = self.t() + within_s
         while time.monotonic() < deadline:
             if pred():
                 return self.t()
+            if self.t() > t_end:
+                break
             if every is not None:
                 every()
             time.sleep(0.01)
@@ -105,6 +115,29 @@ def _stream(link: Any, cmd: VelocityCommand, period_s: float) -> Callable[[], No
     return send
 
 
+def _velocity_mode(p: _Probe) -> None:
+    """PX4: be in OFFBOARD, hovering on a zero stream, before a step is timed (ArduPilot: nothing to do).
+
+    PX4 flies a SET_POSITION_TARGET_LOCAL_NED only in OFFBOARD: in any other mode (AUTO.LOITER after its
+    take-off, Position after its offboard-loss failsafe) mavlink_receiver publishes the message as proof of
+    life (offboard_control_mode) but not as a trajectory setpoint, so a step sent from Hold never moves the
+    vehicle. OFFBOARD is accepted only after about 1 s of >= 2 Hz setpoints: the link's own streamer
+    (send_velocity, a zero command) provides them and asks for OFFBOARD; then 1 s of zero hover in it."""
+    link = p.link
+    if getattr(link, "autopilot", None) != "px4" or link.telemetry().mode == "OFFBOARD":
+        return
+    zero = VelocityCommand.zero()
+    last = [-math.inf]
+
+    def keep() -> None:
+        t = p.t()
+        if not t - last[0] < 0.1:
+            last[0] = t
+            link.send_velocity(zero)
+    p.until(lambda: link.telemetry().mode == "OFFBOARD", keep)
+    p.hold_for(1.0, _stream(link, zero, 0.1))
+
+
 def _stop(p: _Probe) -> tuple[float, float]:
     """Zero setpoints from here on: (time to < 0.1 m/s, distance travelled until < 0.02 m/s), then 2 s of hover."""
     link = p.link
@@ -121,6 +154,7 @@ def _stop(p: _Probe) -> tuple[float, float]:
 
 def _sweep_point(p: _Probe, v: float) -> StopFigure:
     """Step to v m/s forward, fly 3 s more at it, then stop (`_stop`)."""
+    _velocity_mode(p)
     go = _stream(p.link, VelocityCommand(v, 0.0, 0.0, 0.0), 0.1)
     go()
     t0 = p.t()
@@ -134,26 +168,43 @@ def _sweep_point(p: _Probe, v: float) -> StopFigure:
 
 def _flight(p: _Probe, f: Figures, alt: float, stop_speeds: Sequence[float]) -> None:
     link = p.link
+    px4 = getattr(link, "autopilot", None) == "px4"
     one = VelocityCommand(1.0, 0.0, 0.0, 0.0)
     t0 = p.t()
     link.takeoff(alt)
     f.takeoff_s = p.until(lambda: link.telemetry().altitude >= alt - 0.1) - t0
     p.hold_for(3.0)
+    _velocity_mode(p)  # PX4 loiters after its take-off and flies setpoints only in OFFBOARD
     go = _stream(link, one, 0.1)
     go()
     t0 = p.t()
     f.step63_s = p.until(lambda: p.speed() >= 0.63, go) - t0
     p.hold_for(3.0, go)
     f.stop_s, f.stop_distance_m = _stop(p)
+    if px4:
+        # PX4's answer to our silence is a failsafe, not a stop: it leaves OFFBOARD (COM_OF_LOSS_T) for
+        # Position, which without RC descends and lands. So on PX4 the sweep flies before that row.
+        for v in stop_speeds:
+            f.stop_sweep.append(_sweep_point(p, v))
     go = _stream(link, one, 0.1)
     p.until(lambda: p.speed() >= 0.95, go)
     p.hold_for(2.0, go)
     t_last = p.t()
     link.send_setpoint_once(one)  # the last one: now only the autopilot's own timeout stops it
-    f.guided_timeout_s = p.until(lambda: p.speed() < 0.05) - t_last
-    p.hold_for(1.0, _stream(link, VelocityCommand.zero(), 0.1))
-    for v in stop_speeds:
-        f.stop_sweep.append(_sweep_point(p, v))
+    if px4:
+        try:  # SIH's velocity estimate in that descent may never read < 0.05 m/s: bounded, NaN then
+            f.guided_timeout_s = p.until(lambda: p.speed() < 0.05, within_s=10.0) - t_last
+        except TimeoutError:
+            f.guided_timeout_s = math.nan
+        if link.telemetry().pilot_override:
+            link.acknowledge_override()  # the failsafe this row provoked on purpose, not a pilot
+        if not link.telemetry().armed:
+            return  # the failsafe already landed it: no LAND row
+    else:
+        f.guided_timeout_s = p.until(lambda: p.speed() < 0.05) - t_last
+        p.hold_for(1.0, _stream(link, VelocityCommand.zero(), 0.1))
+        for v in stop_speeds:
+            f.stop_sweep.append(_sweep_point(p, v))
     t0 = p.t()
     link.land()
     f.land_to_disarm_s = p.until(lambda: not link.telemetry().armed) - t0
