@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 from neo_flight.config_fields import F
 
-__all__ = ["VehicleConfig", "PerceptionConfig"]
+__all__ = ["VehicleConfig", "PerceptionConfig", "airframe_warning"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,17 @@ class VehicleConfig:
     max_decel_mps2: float = F(1.2, lo=0.0, lo_open=True, hi=20.0,
                               doc="m/s^2: braking limit of the S_stop model, set so that it bounds the real "
                                   "ArduCopter's measured stops from 0.3 to 2 m/s with >= 8 % to spare")
+
+
+def airframe_warning(vehicle: VehicleConfig, autopilot: str | None) -> str | None:
+    """What to tell the operator when `vehicle` is still the ArduCopter default but the autopilot is another
+    MAVLink one (the stopping envelope then models the wrong airframe); None when there is nothing to say."""
+    if autopilot in (None, "ardupilot") or vehicle != VehicleConfig():
+        return None
+    return (f"vehicle.velocity_tau_s {vehicle.velocity_tau_s} s and vehicle.max_decel_mps2 {vehicle.max_decel_mps2} "
+            f"m/s^2 are the real ArduCopter's measured response, but this autopilot is {autopilot}: the stopping "
+            f"envelope may then allow more speed than the airframe can stop from. Measure it with `neo-flight sitl "
+            f"compare URL --autopilot {autopilot}` and set both (PX4 v1.16 SIH: 1.0 s and 0.6 m/s^2, README)")
 
 
 @dataclass(frozen=True)

@@ -117,3 +117,31 @@ def test_hold_brakes_at_once_and_no_delay_keeps_the_old_response():
     quick.set_velocity_body(1.0, 0.0, 0.0, 0.0)
     quick.step(DT)
     assert quick.state.velocity[0] > 0.0
+
+
+def test_flying_another_autopilot_on_the_arducopter_airframe_is_warned_about(caplog):
+    import dataclasses
+    import logging
+
+    from neo_flight.app.wiring import make_mission
+    from neo_flight.config import FlightConfig
+    from neo_flight.config_timing import airframe_warning
+
+    assert airframe_warning(VehicleConfig(), "ardupilot") is None
+    assert airframe_warning(VehicleConfig(), None) is None  # a link without an autopilot kind (the Tello)
+    assert airframe_warning(VehicleConfig(velocity_tau_s=1.0, max_decel_mps2=0.6), "px4") is None
+    text = airframe_warning(VehicleConfig(), "px4")
+    assert "sitl compare" in text and "vehicle.max_decel_mps2" in text
+
+    class Px4Link:  # what make_mission reads of a link here: which autopilot it talks to
+        autopilot = "px4"
+
+    cfg = FlightConfig()
+    with caplog.at_level(logging.WARNING, logger="neo_flight.app.wiring"):
+        make_mission(cfg, perception=None, link=Px4Link(), cue_sinks=[])
+    assert any("this autopilot is px4" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    px4_cfg = dataclasses.replace(cfg, vehicle=VehicleConfig(velocity_tau_s=1.0, max_decel_mps2=0.6))
+    with caplog.at_level(logging.WARNING, logger="neo_flight.app.wiring"):
+        make_mission(px4_cfg, perception=None, link=Px4Link(), cue_sinks=[])
+    assert not caplog.records

@@ -12,9 +12,11 @@ hands it in as an override; whatever is not handed in is built from the config.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from typing import IO, TYPE_CHECKING, Any, Callable, Sequence
 
 from neo_flight.config import FlightConfig, LinkConfig, ModelsConfig, VestConfig
+from neo_flight.config_timing import airframe_warning
 from neo_flight.types import Clock, Cue, Frame
 
 if TYPE_CHECKING:  # the parts' own packages, imported where a part is built (start-up stays cheap)
@@ -28,6 +30,8 @@ if TYPE_CHECKING:  # the parts' own packages, imported where a part is built (st
 __all__ = ["CONFIGURED", "make_camera", "make_cue_sinks", "make_depth_model", "make_detector", "make_link",
            "make_mission", "make_perception", "make_reid", "make_stop_input", "make_vest_detector",
            "make_vip_detector", "models_config"]
+
+log = logging.getLogger(__name__)
 
 
 class _Configured:
@@ -177,6 +181,9 @@ def make_mission(cfg: FlightConfig, *, perception: Any, link: Any, camera: Any =
     The simulator hands in its own link, clock, sinks and truth hook here."""
     from neo_flight.app.mission import FollowMission
 
+    warning = airframe_warning(cfg.vehicle, getattr(link, "autopilot", None))
+    if warning:
+        log.warning(warning)
     sinks = make_cue_sinks(cfg, link) if cue_sinks is None else list(cue_sinks)
     return FollowMission(cfg, perception=perception, link=link, camera=camera, clock=clock, recorder=recorder,
                          cue_sinks=sinks, stop_input=stop_input, lockstep=lockstep, dry_run=dry_run,
