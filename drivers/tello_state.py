@@ -91,17 +91,11 @@ def parse_state(text: str | bytes) -> tuple[dict[str, object], int]:
             continue
         try:
             if key in STATE_INT_KEYS:
-                f = float(value)
-                if not math.isfinite(f):
-                    raise ValueError(value)
-                fields[key] = int(round(f))
+                fields[key] = int(round(_finite(value)))
             elif key in STATE_FLOAT_KEYS:
-                f = float(value)
-                if not math.isfinite(f):
-                    raise ValueError(value)
-                fields[key] = f
+                fields[key] = _finite(value)
             elif key == "mpry":
-                parts = [int(round(float(p))) for p in value.split(",")]
+                parts = [int(round(_finite(p))) for p in value.split(",")]
                 if len(parts) != 3:
                     raise ValueError(value)
                 fields[key] = tuple(parts)
@@ -112,6 +106,14 @@ def parse_state(text: str | bytes) -> tuple[dict[str, object], int]:
         except ValueError:
             bad += 1
     return fields, bad
+
+
+def _finite(text: str) -> float:
+    """A state value as a finite float; ValueError for text that is not one (nan, inf, garbage)."""
+    f = float(text)
+    if not math.isfinite(f):
+        raise ValueError(text)
+    return f
 
 
 def format_state(fields: Mapping[str, object]) -> str:

@@ -82,6 +82,13 @@ def test_parse_state_counts_garbage_and_keeps_the_rest():
     assert parse_state(b"\xff\xfe") == ({}, 1)
 
 
+@pytest.mark.parametrize("mpry", ["INF,0,0", "0,nan,0", "0,0,-inf", "1e400,0,0"])
+def test_parse_state_counts_a_non_finite_mission_pad_angle(mpry):
+    # found by the fuzz suite: int(round(inf)) raised OverflowError out of the parser
+    fields, bad = parse_state(f"mpry:{mpry};bat:77;".encode())
+    assert fields == {"bat": 77} and bad == 1
+
+
 def test_format_then_parse_is_identity():
     fields = {"pitch": 3, "yaw": -170, "vgx": 12, "h": 80, "bat": 55, "baro": 101.25, "mpry": (1, 2, 3)}
     parsed, bad = parse_state(format_state(fields))
