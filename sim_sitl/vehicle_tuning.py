@@ -16,7 +16,7 @@ v^2): S/v rises from 0.55 s to 0.89 s, which is a dead time followed by firm bra
 velocity target with a jerk limit before the acceleration limit acts). The point-mass model reproduces it with
 a response delay, a short lag and an acceleration limit, fitted over the sweep (grid search, largest relative
 error): response_delay_s 0.35 s, velocity_tau_s 0.30 s, max_accel_h 1.8 m/s^2 give stop distances within
--5 % .. +6 % of the firmware's from 0.5 to 2.0 m/s (+12 % at 0.3 m/s, 2 cm), stop times within -12 % .. +13 %
+-5 % .. +6 % of the firmware's from 0.5 to 2.0 m/s (+12 % at 0.3 m/s, 2 cm), stop times within -9 % .. +13 %
 and step times within -8 % .. +18 %. The README's comparison table has both columns. The earlier tuning
 (lag 0.30 s, 0.8 m/s^2, no delay) matched only the 1 m/s stop: from 2 m/s it needed 2.5 m where the firmware
 needs 1.8 m, and from 0.5 m/s 0.19 m where the firmware needs 0.31 m.

@@ -38,6 +38,31 @@ def wait(pred: Callable[[], Any], timeout: float, period: float = 0.02) -> bool:
     return pred()
 
 
+#: The Tello emulator for tests: its own horizontal response, quicker take-offs and landings.
+def _tello_fast():
+    from dataclasses import replace
+
+    from sim_sitl.tello_vehicle import TELLO_PARAMS
+
+    return replace(TELLO_PARAMS, takeoff_speed=2.0, land_speed=1.5, max_descent=2.0)
+
+
+TELLO_FAST = _tello_fast()
+
+
+def tello_on_loopback(auto_land_s: float = 15.0, **link_settings: Any) -> tuple[Any, Any]:
+    """A started Tello emulator (`TELLO_FAST`) and a TelloLink to it over loopback UDP, not yet connected;
+    the caller closes both. `link_settings` are TelloLink's keywords (response_timeout 0.5 s unless given)."""
+    from drivers.tello import TelloLink
+    from sim_sitl.tello_vehicle import TelloVehicle
+
+    veh = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=auto_land_s, params=TELLO_FAST)
+    link = TelloLink("127.0.0.1", veh.command_port, 0, "127.0.0.1", **{"response_timeout": 0.5, **link_settings})
+    veh.state_port = link.state_port
+    veh.start()
+    return veh, link
+
+
 def need_arducopter() -> None:
     if not (ARDUCOPTER.is_file() and os.access(ARDUCOPTER, os.X_OK) and COPTER_PARM.is_file()):
         pytest.skip(f"real ArduCopter SITL not found at {ARDUCOPTER} (../shared/sitl is not in a fresh clone)")

@@ -11,6 +11,7 @@ import pytest
 from drivers.tello import CONNECT_BACKOFF_S, TelloLink, format_state
 from drivers.tello_state import STATE_RANGES, state_problems
 from neo_flight.errors import LinkTimeout
+from sitl_rig import wait
 
 GOOD = {"pitch": 0, "roll": 0, "yaw": 0, "vgx": 0, "vgy": 0, "vgz": 0, "templ": 60, "temph": 62, "tof": 10,
         "h": 0, "bat": 87, "baro": 12.3, "time": 0, "agx": 0.0, "agy": 0.0, "agz": -1000.0}
@@ -110,9 +111,4 @@ def test_every_field_has_a_range_that_bites(key):
 
 
 def _wait(pred, timeout=3.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
+    return wait(pred, timeout, period=0.01)

@@ -22,21 +22,15 @@ from drivers.tello import (
 )
 from neo_flight.errors import CommandRejected, InvalidInputError, LinkTimeout, NotConnected
 from neo_flight.types import VelocityCommand
-from dataclasses import replace
+from sim_sitl.tello_vehicle import TelloVehicle
+from sitl_rig import TELLO_FAST, tello_on_loopback, wait
 
-from sim_sitl.tello_vehicle import TELLO_PARAMS, TelloVehicle
-
-#: A quicker Tello for tests: same behaviour, shorter take-offs and landings.
-FAST = replace(TELLO_PARAMS, takeoff_speed=2.0, land_speed=1.5, max_descent=2.0)
+#: A quicker Tello for tests (tests/sitl_rig.py): same behaviour, shorter take-offs and landings.
+FAST = TELLO_FAST
 
 
-def wait_until(pred, timeout=10.0, period=0.02):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(period)
-    return pred()
+def wait_until(pred, timeout=10.0):
+    return wait(pred, timeout)  # the same 20 ms poll
 
 
 # ---------------------------------------------------------------- pure mapping and parsing
@@ -105,10 +99,7 @@ def test_idempotency_classes():
 
 @pytest.fixture
 def flight():
-    veh = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=15.0, params=FAST)
-    link = TelloLink("127.0.0.1", veh.command_port, 0, "127.0.0.1", response_timeout=0.5, evidence_s=1.0)
-    veh.state_port = link.state_port
-    veh.start()
+    veh, link = tello_on_loopback(evidence_s=1.0)
     yield veh, link
     link.close()
     veh.close()
@@ -204,11 +195,7 @@ def test_expired_command_sends_zero_rc_and_the_vehicle_stops(flight):
 
 
 def test_keepalive_prevents_auto_land_while_mission_runs():
-    veh = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=1.0, params=FAST)
-    link = TelloLink("127.0.0.1", veh.command_port, 0, "127.0.0.1", response_timeout=0.5,
-                     keepalive_s=0.3, keepalive_window_s=10.0)
-    veh.state_port = link.state_port
-    veh.start()
+    veh, link = tello_on_loopback(auto_land_s=1.0, keepalive_s=0.3, keepalive_window_s=10.0)
     try:
         link.connect(timeout=5)
         link.takeoff(0.8)
@@ -222,11 +209,7 @@ def test_keepalive_prevents_auto_land_while_mission_runs():
 
 
 def test_hung_mission_lets_the_tello_auto_land_and_the_link_notices():
-    veh = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=0.8, params=FAST)
-    link = TelloLink("127.0.0.1", veh.command_port, 0, "127.0.0.1", response_timeout=0.5,
-                     keepalive_s=0.3, keepalive_window_s=0.2, motor_stop_s=1.5)
-    veh.state_port = link.state_port
-    veh.start()
+    veh, link = tello_on_loopback(auto_land_s=0.8, keepalive_s=0.3, keepalive_window_s=0.2, motor_stop_s=1.5)
     try:
         link.connect(timeout=5)
         link.takeoff(0.8)

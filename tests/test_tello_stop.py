@@ -14,19 +14,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 
 import pytest
 
 from controllers.envelope import stop_distance
-from drivers.tello import TelloLink
 from neo_flight.config_timing import VehicleConfig
 from neo_flight.types import VelocityCommand
-from sim_sitl.tello_vehicle import TELLO_PARAMS, TelloVehicle
-from sitl_rig import wait
+from sitl_rig import TELLO_FAST as FAST, tello_on_loopback, wait
 
-#: Quicker take-offs for the test; the horizontal response (what is measured) is the emulator's own.
-FAST = replace(TELLO_PARAMS, takeoff_speed=2.0, land_speed=1.5, max_descent=2.0)
+#: FAST (tests/sitl_rig.py): quicker take-offs for the test; the horizontal response is the emulator's own.
 #: Full forward stick: TelloLink's rc scale maps it to the SDK's 1 m/s ceiling.
 FULL_SPEED_MPS = 1.0
 
@@ -40,10 +36,7 @@ def _forward(veh: TelloVehicle) -> tuple[float, float]:
 
 @pytest.fixture
 def flying():
-    veh = TelloVehicle("127.0.0.1", 0, 0, auto_land_s=15.0, params=FAST)
-    link = TelloLink("127.0.0.1", veh.command_port, 0, "127.0.0.1", response_timeout=0.5, evidence_s=1.0)
-    veh.state_port = link.state_port
-    veh.start()
+    veh, link = tello_on_loopback(evidence_s=1.0)
     try:
         link.connect(timeout=5)
         link.arm()
