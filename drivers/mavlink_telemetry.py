@@ -25,6 +25,7 @@ class TelemetryMixin:
         self._rel_alt: float | None = None
         self._home_amsl: float | None = None  # GLOBAL_POSITION_INT alt - relative_alt, m
         self._battery = math.nan
+        self._battery_v = math.nan  # pack voltage, V (SYS_STATUS voltage_battery / BATTERY_STATUS id 0)
         self._landed_state: int | None = None
         self._status_text = ""
         self._status_seq = 0
@@ -162,10 +163,22 @@ class TelemetryMixin:
     def _on_SYS_STATUS(self, msg: Any, now: float) -> None:
         if 0 <= msg.battery_remaining <= 100:  # MAVLink: 0-100 %, -1 unknown; anything else is not a percentage
             self._battery = float(msg.battery_remaining)
+        self._take_voltage(sys_status_volts(getattr(msg, "voltage_battery", None)))
 
     def _on_BATTERY_STATUS(self, msg: Any, now: float) -> None:
         if 0 <= msg.battery_remaining <= 100:
             self._battery = float(msg.battery_remaining)
+        if getattr(msg, "id", 0) == 0:  # the primary pack, the one SYS_STATUS reports; a second one is not ours
+            self._take_voltage(battery_status_volts(getattr(msg, "voltages", None), getattr(msg, "voltages_ext", ())))
+
+    def _take_voltage(self, volts: float | None) -> None:
+        """A pack voltage reading: None = not sent (kept as it was); NaN = garbage, counted and dropped."""
+        if volts is None:
+            return
+        if not math.isfinite(volts):
+            self.stats.bad_data += 1
+            return
+        self._battery_v = volts
 
     def _on_EXTENDED_SYS_STATE(self, msg: Any, now: float) -> None:
         self._landed_state = msg.landed_state
@@ -201,11 +214,57 @@ class TelemetryMixin:
                 link_ok=(self._connected and age <= self.heartbeat_timeout and not self._closed
                          and not self._keeper.down),
                 pilot_override=self._override, last_status_text=self._status_text, landed=self._landed(),
+                battery_voltage=self._battery_v,
             )
 
 
 #: LOCAL_POSITION_NED farther than this from the EKF origin is not a position this mission can have, m.
 POSITION_BOUND_M = 100_000.0
+
+
+#: MAVLink's "not sent" for uint16 voltages (SYS_STATUS voltage_battery, BATTERY_STATUS voltages[]).
+_UINT16_MAX = 65535
+
+
+def _mv(value: Any) -> float | None:
+    """A uint16 millivolt field as a number (None: not a number at all, e.g. a hand-made message)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value)
+
+
+def sys_status_volts(mv: Any) -> float | None:
+    """SYS_STATUS voltage_battery (mV) in V; None when not sent (UINT16_MAX) or 0 (ArduPilot's value without a
+    battery monitor: an autopilot cannot run on a 0 V pack); NaN for garbage (non-finite, negative, not a number)."""
+    v = _mv(mv)
+    if v is None or not math.isfinite(v) or v < 0 or v > _UINT16_MAX:
+        return math.nan
+    if v in (0, _UINT16_MAX):
+        return None
+    return v / 1000.0
+
+
+def battery_status_volts(voltages: Any, voltages_ext: Any = ()) -> float | None:
+    """BATTERY_STATUS pack voltage, V: the sum of the cells sent (common.xml: voltages[] in mV, UINT16_MAX =
+    no cell; voltages_ext[] cells 11-14, 0 = no cell). Summing is right for each form the spec allows: one
+    reading a cell; the whole pack in cell 0 with the rest UINT16_MAX (cell voltages not measured); a pack
+    above 65.534 V split as 65534 in cell 0 and the rest in cell 1. None when no cell was sent; NaN for garbage."""
+    try:
+        main, ext = list(voltages or ()), list(voltages_ext or ())
+    except TypeError:
+        return math.nan
+    total, cells = 0.0, 0
+    for raw, unused in [(x, _UINT16_MAX) for x in main] + [(x, 0) for x in ext]:
+        v = _mv(raw)
+        if v is None or not math.isfinite(v) or v < 0 or v > _UINT16_MAX:
+            return math.nan
+        if v == unused:
+            continue
+        total += v
+        cells += 1
+    if cells == 0 or total <= 0:
+        return None
+    return total / 1000.0
 
 
 def _plausible(values: tuple, bound: float) -> bool:

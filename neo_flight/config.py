@@ -169,6 +169,21 @@ class SupervisorConfig:
     link_hold_s: float = F(1.5, lo=0.0, lo_open=True)
     link_land_s: float = F(8.0, lo=0.0, lo_open=True)
     battery_reserve_pct: float = F(20.0, lo=0.0, hi=100.0)
+    #: Pack voltage rule (issue 12): a current-counting monitor (ArduPilot BATT_MONITOR 4) never shows a sagging
+    #: pack in the percentage, so the voltage is watched too. Land when the pack stays below this many volts a
+    #: cell for `battery_low_voltage_s`; refuse take-off when it already is. 3.5 V/cell is ArduPilot's own
+    #: default: BATT_LOW_VOLT 10.5 V on Copter (AP_BattMonitor_Params.cpp DEFAULT_LOW_BATTERY_VOLTAGE) for
+    #: its default 3S pack, and the failsafe-battery page of the Copter docs
+    #: (https://ardupilot.org/copter/docs/failsafe-battery.html). null: no voltage rule.
+    battery_low_cell_v: float | None = F(3.5, lo=2.5, hi=4.2, doc="V per cell; null: no voltage rule")
+    #: Cells in series of the pack. null (the default): the voltage rule is off, because the count cannot be
+    #: told safely from the voltage: ceil(V / 4.2) reads a 6S already down at 3.5 V a cell (21 V) as a full 5S,
+    #: hiding exactly the low pack this rule is for. Set it for your pack (3 for ArduPilot SITL's 12.6 V default).
+    battery_cells: int | None = F(None, lo=1, hi=14, doc="cells in series (MAVLink carries up to 14); null: off")
+    #: The pack must stay below the threshold this long before we land, so a load spike (a climb, a gust)
+    #: does not land the drone: ArduPilot's BATT_LOW_TIMER, default 10 s, range 0-120 s (same source). 0 acts
+    #: on the first low reading. Take-off is refused at once: on the ground there is no load to sag under.
+    battery_low_voltage_s: float = F(10.0, lo=0.0, hi=120.0, doc="s, like ArduPilot BATT_LOW_TIMER")
     geofence_radius_m: float = F(100.0, lo=0.0, lo_open=True)
     geofence_alt_m: float = F(10.0, lo=0.0, lo_open=True)
     stop_endpoint: str | None = "udp:127.0.0.1:14650"

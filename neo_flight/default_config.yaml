@@ -162,6 +162,11 @@ safety:
     link_hold_s: 1.5
     link_land_s: 8.0
     battery_reserve_pct: 20.0
+    # pack voltage rule (the percentage of a current-counting monitor never shows a sag): land when the pack
+    # stays below battery_low_cell_v a cell for battery_low_voltage_s; refuse take-off when it already is
+    battery_low_cell_v: 3.5   # V a cell: ArduPilot Copter's BATT_LOW_VOLT default 10.5 V on 3S; null: no voltage rule
+    battery_cells: null       # cells in series (3 = ArduPilot SITL's 12.6 V pack); null: voltage rule off (not guessed)
+    battery_low_voltage_s: 10.0  # debounce for load spikes, like ArduPilot's BATT_LOW_TIMER (10 s)
     geofence_radius_m: 100.0
     geofence_alt_m: 10.0
     stop_endpoint: "udp:127.0.0.1:14650"   # send the datagram STOP here to land

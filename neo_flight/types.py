@@ -197,6 +197,8 @@ class Telemetry:
     pilot_override: bool = False
     last_status_text: str = ""
     landed: bool = False
+    #: Pack voltage, V (the whole pack, not a cell); NaN when unknown (Tello; an autopilot without a monitor).
+    battery_voltage: float = math.nan
 
     @property
     def yaw(self) -> float:

@@ -19,9 +19,9 @@ doing now, so the app repeats or de-duplicates one-shot commands itself:
 - "release": pilot override: stop commanding at once, send nothing, never change the mode.
 
 Failsafe order (first match wins, airborne): pilot override -> disarmed -> operator stop
--> battery -> link silent > link_land_s -> geofence > geofence_land_s -> VIP lost or
-ambiguous > vip_lost_land_s -> link silent > link_hold_s -> geofence -> ambiguous ->
-VIP lost / coasting past the grace -> too close (backoff) -> follow.
+-> battery (percentage, then pack voltage a cell held low for battery_low_voltage_s) -> link silent >
+link_land_s -> geofence > geofence_land_s -> VIP lost or ambiguous > vip_lost_land_s -> link silent >
+link_hold_s -> geofence -> ambiguous -> VIP lost / coasting past the grace -> too close (backoff) -> follow.
 """
 from __future__ import annotations
 
@@ -63,6 +63,8 @@ class Supervisor:
         self._takeoff_t: float | None = None
         self._land_t: float | None = None
         self._disarm_ok = False
+        self._volt_low_since: float | None = None  # first of the unbroken run of low pack-voltage readings
+        self._volt_cells_warned = False
 
     @classmethod
     def from_config(cls, cfg: FlightConfig) -> "Supervisor":
@@ -110,6 +112,7 @@ class Supervisor:
         if vip_tracking and not identity_ambiguous:
             self._vip_ok_t = t
         tel = telemetry
+        self._track_voltage(t, tel)
         # The link's heartbeat age is authoritative when it reports one; without telemetry we count ourselves.
         if tel is not None and math.isfinite(tel.heartbeat_age):
             age = max(0.0, tel.heartbeat_age)
@@ -272,6 +275,9 @@ class Supervisor:
             return "not_ready: pilot override flagged by the link; not taking off"
         if math.isfinite(tel.battery) and tel.battery < cfg.battery_reserve_pct:
             return f"not_ready: battery {tel.battery:.0f}% below reserve {cfg.battery_reserve_pct:g}%"
+        low = self._low_voltage(tel)
+        if low:  # at once, no debounce: a resting pack does not sag, so below the threshold it is empty
+            return f"not_ready: battery {low}"
         if c.outside:
             return f"not_ready: {c.outside}"
         if c.ambiguous:
@@ -314,6 +320,9 @@ class Supervisor:
             return "land", "hold", "operator_stop: stop requested; landing"
         if tel is not None and math.isfinite(tel.battery) and tel.battery < cfg.battery_reserve_pct:
             return "land", "hold", f"battery_low: {tel.battery:.0f}% below reserve {cfg.battery_reserve_pct:g}%"
+        low = self._low_voltage(tel)
+        if low and self._volt_low_since is not None and c.t - self._volt_low_since >= cfg.battery_low_voltage_s:
+            return "land", "hold", f"battery_low: {low} for {c.t - self._volt_low_since:.0f} s"
         if c.link_silent > cfg.link_land_s:
             return "land", "hold", f"link_lost: silent {c.link_silent:.1f} s > {cfg.link_land_s:g} s; landing"
         if c.outside and self._outside_since is not None and c.t - self._outside_since > cfg.geofence_land_s:
@@ -353,6 +362,41 @@ class Supervisor:
         if d < self.follow.d_min:
             return state, "backoff", f"too_close: VIP {d:.2f} m < d_min {self.follow.d_min:g} m; backing off"
         return state, "follow", f"{cause}: VIP at {d:.1f} m"
+
+    def _low_voltage(self, tel: Telemetry | None) -> str:
+        """"pack 10.2 V (3.40 V/cell) below 3.50 V/cell" when this reading is low; "" when it is not, is
+        unknown (NaN) or the rule is off (battery_cells or battery_low_cell_v null)."""
+        cfg = self.config
+        if tel is None or cfg.battery_cells is None or cfg.battery_low_cell_v is None:
+            return ""
+        v = tel.battery_voltage
+        if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            return ""
+        per_cell = v / cfg.battery_cells
+        if per_cell >= cfg.battery_low_cell_v:
+            return ""
+        return f"pack {v:.1f} V ({per_cell:.2f} V/cell) below {cfg.battery_low_cell_v:.2f} V/cell"
+
+    def _track_voltage(self, t: float, tel: Telemetry | None) -> None:
+        """Keep the start of the unbroken run of low readings: a reading at or above the threshold ends it; an
+        unknown one (no telemetry, NaN) neither starts nor ends it, as it proves neither."""
+        cfg = self.config
+        if tel is None or cfg.battery_cells is None or cfg.battery_low_cell_v is None:
+            return
+        v = tel.battery_voltage
+        if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            return
+        if not self._volt_cells_warned and v / cfg.battery_cells > 4.5:
+            # more than a full LiPo/LiHV cell: battery_cells is too small for this pack, so the rule reads high
+            self._volt_cells_warned = True
+            log.warning("supervisor: pack %.1f V is %.2f V a cell with battery_cells %d: more cells than "
+                        "configured? The voltage rule cannot see a low pack with too few cells",
+                        v, v / cfg.battery_cells, cfg.battery_cells)
+        if self._low_voltage(tel):
+            if self._volt_low_since is None:
+                self._volt_low_since = t
+        else:
+            self._volt_low_since = None
 
     def _geofence(self, t: float, tel: Telemetry | None, home: Sequence[float]) -> str:
         """"" inside (or unknown), else what is exceeded; keeps the time we first left."""

@@ -15,7 +15,9 @@ How a scenario maps onto it (a stated model, not a measurement):
 * the firmware's low-voltage failsafe is armed at our reserve: BATT_LOW_VOLT = V(supervisor reserve) and
   BATT_FS_LOW_ACT = 1 (LAND), as a flight set-up would have it;
 * `battery_sag` (a cold cell sagging under load): the voltage follows V(firmware's charge - sag so far),
-  sent with PARAM_SET and verified by the PARAM_VALUE echo. The firmware's percentage does not sag.
+  sent with PARAM_SET and verified by the PARAM_VALUE echo. The firmware's percentage does not sag; the
+  link reports the sagging voltage, which the supervisor's voltage rule reads when `battery_cells` is set
+  (issue 12; its 3.5 V a cell is V(0 %) here, so the firmware's failsafe at V(reserve) acts first).
 """
 from __future__ import annotations
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+from sim_sitl.firmware_battery import V_FULL, volts
 from sim_sitl.vehicle_modes import mavlink
 
 #: Default telemetry rates before anybody asks, Hz (ArduPilot's SRx defaults are a few Hz).
@@ -10,8 +11,11 @@ DEFAULT_RATES = {
     "ATTITUDE": 4.0, "LOCAL_POSITION_NED": 4.0, "GLOBAL_POSITION_INT": 4.0, "SYS_STATUS": 1.0,
     "BATTERY_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0,
 }
-#: Fully charged pack voltage at SIM_BATT_VOLTAGE's default, V (4S, 4.2 V a cell).
-FULL_PACK_V = 16.8
+#: Fully charged pack voltage at SIM_BATT_VOLTAGE's default, V: 12.6 V, ArduPilot SITL's default, a 3S pack at
+#: 4.2 V a cell. The pack is the 3S model of sim_sitl/firmware_battery.py (one model for both vehicles).
+FULL_PACK_V = V_FULL
+#: Cells of that pack: BATTERY_STATUS reports each (ArduPilot's form when the monitor measures cells).
+PACK_CELLS = 3
 #: SYS_STATUS sensors the simulated vehicle has and uses (MAV_SYS_STATUS_SENSOR), as ArduCopter reports them.
 _SENSORS = sum(getattr(mavlink, "MAV_SYS_STATUS_" + name) for name in ("SENSOR_3D_GYRO", "SENSOR_3D_ACCEL", "SENSOR_3D_MAG", "SENSOR_ABSOLUTE_PRESSURE", "SENSOR_GPS",
               "SENSOR_ANGULAR_RATE_CONTROL", "SENSOR_ATTITUDE_STABILIZATION", "SENSOR_YAW_POSITION",
@@ -69,10 +73,14 @@ class VehicleTelemetry:
                    int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), hdg)
 
     def _battery(self) -> tuple[int, int]:
-        """(percent, pack mV): a 4S pack, 3.5-4.2 V a cell with the charge, scaled to SIM_BATT_VOLTAGE's full."""
+        """(percent, pack mV): the 3S model V(p) = 10.5 V + 2.1 V * p / 100 of firmware_battery.py, scaled to
+        SIM_BATT_VOLTAGE (the full-charge voltage here). This vehicle's monitor reads the charge from the voltage,
+        so a `battery_sag` (dynamics.sag_battery, a cold pack under load) lowers the percentage and the voltage
+        together; the firmware's current-counting monitor sees a sag only in the voltage (firmware_battery.py)."""
         pct = self.model.state.battery_pct
         full = self.sim_batt_voltage / FULL_PACK_V  # 1.0 at the default
-        return int(round(pct)), int((3.5 + 0.7 * pct / 100.0) * 4 * full * 1000)
+        mv = int(round(volts(pct) * full * 1000))
+        return int(round(pct)), max(1, min(mv, 65534))  # 0 and UINT16_MAX would read "no battery" / "not sent"
 
     def _send_sys_status(self) -> None:
         pct, mv = self._battery()
@@ -83,7 +91,7 @@ class VehicleTelemetry:
 
     def _send_battery_status(self) -> None:
         pct, mv = self._battery()
-        cells = [mv // 4] * 4 + [65535] * 6
+        cells = [mv // PACK_CELLS] * PACK_CELLS + [65535] * (10 - PACK_CELLS)
         self._send("battery_status_send", 0, 0, 0, 32767, cells, -1, -1, -1, pct)
 
     def _send_extended_sys_state(self) -> None:

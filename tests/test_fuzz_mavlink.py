@@ -1,9 +1,10 @@
 """Property-based fuzzing of MAVLink bytes into the link, over a real loopback UDP socket.
 
 Each example sends a mix of well-formed messages with arbitrary field values (HEARTBEAT, SYS_STATUS,
-GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE, STATUSTEXT), the same frames with a flipped byte, and raw
-garbage, then lets the link read them. The link must never raise, and the telemetry it reports must stay a
-`Telemetry` with a battery that is unknown (NaN) or a percentage, and no infinite position or velocity.
+GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE, STATUSTEXT, BATTERY_STATUS), the same frames with a flipped
+byte, and raw garbage, then lets the link read them. The link must never raise, and the telemetry it reports must
+stay a `Telemetry` with a battery that is unknown (NaN) or a percentage, a pack voltage that is unknown (NaN) or a
+positive finite number, and no infinite position or velocity.
 """
 from __future__ import annotations
 
@@ -29,6 +30,10 @@ messages = st.one_of(
     st.builds(lambda t, a, b, c, s: _ENC.heartbeat_encode(t, a, b, c, s), st.sampled_from([2, 13]),
               st.sampled_from([3, 12]), u8, u32, u8),
     st.builds(lambda v, r: _ENC.sys_status_encode(0, 0, 0, 500, v, -1, r, 0, 0, 0, 0, 0, 0), u16, i8),
+    st.builds(lambda i, cells, ext, r: _ENC.battery_status_encode(i, 0, 0, 32767, cells, -1, -1, -1, r,
+                                                                 voltages_ext=ext),
+              st.sampled_from([0, 1]), st.lists(u16, min_size=10, max_size=10),
+              st.lists(u16, min_size=4, max_size=4), i8),
     st.builds(lambda lat, lon, alt, rel, vx, vy, vz, hdg: _ENC.global_position_int_encode(
         1000, lat, lon, alt, rel, vx, vy, vz, hdg), i32, i32, i32, i32, i16, i16, i16, u16),
     st.builds(lambda x, y, z, vx, vy, vz: _ENC.local_position_ned_encode(1000, x, y, z, vx, vy, vz),
@@ -97,4 +102,6 @@ def test_mavlink_bytes_into_the_link(batch):
     tel = rig.link.telemetry()
     assert isinstance(tel, Telemetry)
     assert math.isnan(tel.battery) or 0.0 <= tel.battery <= 100.0, tel.battery
+    v = tel.battery_voltage
+    assert math.isnan(v) or (math.isfinite(v) and v > 0.0), v
     assert all(not math.isinf(v) for v in (*tel.position, *tel.velocity, tel.altitude)), tel

@@ -141,12 +141,16 @@ def test_guid_timeout_set_changes_when_guided_stops_the_vehicle(gcs):
 def test_sim_batt_voltage_set_changes_the_reported_battery_voltage(gcs):
     gcs.run(1.1)
     before = gcs.of("SYS_STATUS")[-1]
-    assert before.voltage_battery > 14_000  # a charged 4S pack
-    assert gcs.param_set("SIM_BATT_VOLTAGE", 12.6).param_value == pytest.approx(12.6)
+    # the 3S pack of sim_sitl/firmware_battery.py: V(p) = 10.5 V + 2.1 V * p / 100, 12.6 V full (SITL's default)
+    assert before.voltage_battery == pytest.approx((10.5 + 2.1 * before.battery_remaining / 100) * 1000, abs=25)
+    assert 12_000 < before.voltage_battery <= 12_600
+    assert gcs.param_set("SIM_BATT_VOLTAGE", 16.8).param_value == pytest.approx(16.8)
     gcs.run(1.1)
     after, cells = gcs.of("SYS_STATUS")[-1], gcs.of("BATTERY_STATUS")[-1]
-    assert after.voltage_battery == pytest.approx(before.voltage_battery * 12.6 / 16.8, rel=0.01)
-    assert sum(cells.voltages[:4]) == pytest.approx(after.voltage_battery, abs=4)
+    assert after.voltage_battery == pytest.approx(before.voltage_battery * 16.8 / 12.6, rel=0.01)
+    sent = [c for c in cells.voltages if c != 65535]
+    assert len(sent) == 3 and len(set(sent)) == 1  # one reading a cell, the others "no cell"
+    assert sum(cells.voltages[:3]) == pytest.approx(after.voltage_battery, abs=3)
     assert after.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK  # armable: prearm healthy
 
 
