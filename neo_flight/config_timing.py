@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 from neo_flight.config_fields import F
 
-__all__ = ["VehicleConfig", "PerceptionConfig", "airframe_warning"]
+__all__ = ["VehicleConfig", "PerceptionConfig", "airframe_warning", "PX4_SIH_VEHICLE"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,15 @@ class VehicleConfig:
                                   "ArduCopter's measured stops from 0.3 to 2 m/s with >= 8 % to spare")
 
 
+#: The `vehicle` section for PX4 v1.16 SIH at its default gains (README, "PX4 SIH"). PX4's velocity loop carries
+#: SIH's linear drag on its integrator (MPC_XY_VEL_I_ACC 0.4 against SIH_KDV 1 N/(m/s) on 1 kg), so after a zero
+#: setpoint from steady flight the integrator keeps pushing while it unwinds: measured on SIH after 20 s at
+#: speed, to < 0.02 m/s, 1.39 m from 0.77 m/s and 2.87 m from 1.19 m/s (S/v 1.8-2.4 s); the simulated PX4
+#: airframe (sim_sitl/vehicle_tuning.PX4_SIH_PARAMS) 1.91 m from 0.80 and 2.90 m from 1.20. A lag of 2.7 s
+#: bounds both with >= 10 % to spare up to 2 m/s (tests/test_envelope_vehicle.py); 1.2 m/s^2 keeps it a lag there.
+PX4_SIH_VEHICLE = VehicleConfig(velocity_tau_s=2.7, max_decel_mps2=1.2)
+
+
 def airframe_warning(vehicle: VehicleConfig, autopilot: str | None) -> str | None:
     """What to tell the operator when `vehicle` is still the ArduCopter default but the autopilot is another
     MAVLink one (the stopping envelope then models the wrong airframe); None when there is nothing to say."""
@@ -47,7 +56,8 @@ def airframe_warning(vehicle: VehicleConfig, autopilot: str | None) -> str | Non
     return (f"vehicle.velocity_tau_s {vehicle.velocity_tau_s} s and vehicle.max_decel_mps2 {vehicle.max_decel_mps2} "
             f"m/s^2 are the real ArduCopter's measured response, but this autopilot is {autopilot}: the stopping "
             f"envelope may then allow more speed than the airframe can stop from. Measure it with `neo-flight sitl "
-            f"compare URL --autopilot {autopilot}` and set both (PX4 v1.16 SIH: 1.0 s and 0.6 m/s^2, README)")
+            f"compare URL --autopilot {autopilot}` and set both (PX4 v1.16 SIH at its default gains: "
+            f"{PX4_SIH_VEHICLE.velocity_tau_s} s and {PX4_SIH_VEHICLE.max_decel_mps2} m/s^2, README)")
 
 
 @dataclass(frozen=True)

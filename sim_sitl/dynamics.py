@@ -37,6 +37,17 @@ class VehicleParams:
     climb_tau_s: float = 0.3
     #: Horizontal acceleration limit, m/s^2 (also bounded by max_tilt).
     max_accel_h: float = 5.0
+    #: A PID velocity loop against linear drag instead of the plain lag (all three 0 = the plain lag):
+    #: the commanded acceleration is a = e / velocity_tau_s + velocity_i_gain * integral(e) -
+    #: velocity_d_gain * dv/dt for the velocity error e, and the airframe feels dv/dt = a - drag_per_s * v.
+    #: PX4's multicopter velocity controller has exactly this form (MPC_XY_VEL_P_ACC = 1 / velocity_tau_s,
+    #: MPC_XY_VEL_I_ACC, MPC_XY_VEL_D_ACC on the measured acceleration), SIH's airframe the drag
+    #: (SIH_KDV / SIH_MASS). Integral gain, 1/s^2:
+    velocity_i_gain: float = 0.0
+    #: Derivative gain on the measured horizontal acceleration, s.
+    velocity_d_gain: float = 0.0
+    #: Linear horizontal drag per unit mass, 1/s.
+    drag_per_s: float = 0.0
     #: Vertical acceleration limit, m/s^2.
     max_accel_v: float = 4.0
     #: Largest lean angle, rad.
@@ -164,6 +175,8 @@ class MulticopterModel:
         # response_delay_s: horizontal velocity targets waiting to act, (t_act, (kind, x, y)), and the acting one
         self._pending_h: deque[tuple[float, tuple[str, float, float]]] = deque()
         self._acting_h: tuple[str, float, float] = ("velocity_ned", 0.0, 0.0)
+        #: The PID velocity loop's integral (north, east), m/s^2 (velocity_i_gain > 0 only).
+        self._vel_int = [0.0, 0.0]
 
     # ------------------------------------------------------------------ inputs
     def sag_battery(self, drop_pct: float) -> None:
@@ -337,6 +350,7 @@ class MulticopterModel:
         if not self._armed:
             self._yaw_rate = 0.0
             self._roll = self._pitch = 0.0
+            self._vel_int = [0.0, 0.0]
             if self._on_ground:
                 self._vel = [0.0, 0.0, 0.0]
             else:  # motors off in the air: ballistic until the ground
@@ -358,19 +372,15 @@ class MulticopterModel:
             self._vel = [0.0, 0.0, 0.0]
             self._yaw_rate = 0.0
             self._roll = self._pitch = 0.0
+            self._vel_int = [0.0, 0.0]  # PX4 resets its velocity integrator on the ground
             if self._control == "land":
                 self._control = "idle"
             self._battery = max(0.0, self._battery - p.idle_drain_pct_s * h)
             self._t += h
             return
 
-        # Horizontal: first-order response, acceleration bounded by max accel and by tilt.
-        a_lim = min(p.max_accel_h, GRAVITY * math.tan(p.max_tilt_rad))
-        an = (vn_t - vel[0]) / p.velocity_tau_s
-        ae = (ve_t - vel[1]) / p.velocity_tau_s
-        amag = math.hypot(an, ae)
-        if amag > a_lim:
-            an, ae = an * a_lim / amag, ae * a_lim / amag
+        # Horizontal: the velocity loop's commanded acceleration, bounded by max accel and by tilt.
+        an, ae = self._horizontal_accel(vn_t - vel[0], ve_t - vel[1], h)
         # Wind pushes the airframe; the velocity loop rejects only part of it.
         an_w = p.wind_coupling * self._wind[0]
         ae_w = p.wind_coupling * self._wind[1]
@@ -383,8 +393,8 @@ class MulticopterModel:
         self._pitch = -math.atan2(a_fwd, GRAVITY)
         self._roll = math.atan2(a_right, GRAVITY)
 
-        vel[0] += (an + an_w) * h
-        vel[1] += (ae + ae_w) * h
+        vel[0] += (an - p.drag_per_s * vel[0] + an_w) * h
+        vel[1] += (ae - p.drag_per_s * vel[1] + ae_w) * h
         vel[2] += ad * h
         self._yaw_rate += (yr_t - self._yaw_rate) * min(1.0, h / p.yaw_rate_tau_s)
         self._yaw = _wrap(self._yaw + self._yaw_rate * h)
@@ -393,6 +403,27 @@ class MulticopterModel:
         self._battery = max(0.0, self._battery - drain * h)
         self._integrate(h)
         self._t += h
+
+    def _horizontal_accel(self, en: float, ee: float, h: float) -> tuple[float, float]:
+        """Commanded horizontal acceleration (NED, m/s^2) for the velocity error (en, ee) m/s.
+
+        Plain lag: e / tau. PID loop (VehicleParams doc): a = P e + I int(e) - D dv/dt with dv/dt = a - drag v,
+        so a (1 + D) = P e + I int(e) + D drag v. The integral stops while the limit holds (anti-windup)."""
+        p = self.params
+        a_lim = min(p.max_accel_h, GRAVITY * math.tan(p.max_tilt_rad))
+        k = 1.0 / p.velocity_tau_s
+        an, ae = k * en, k * ee
+        if p.velocity_i_gain > 0.0 or p.velocity_d_gain > 0.0:
+            vi, vel, d = self._vel_int, self._vel, p.velocity_d_gain
+            an = (an + vi[0] + d * p.drag_per_s * vel[0]) / (1.0 + d)
+            ae = (ae + vi[1] + d * p.drag_per_s * vel[1]) / (1.0 + d)
+        amag = math.hypot(an, ae)
+        if amag > a_lim:
+            an, ae = an * a_lim / amag, ae * a_lim / amag
+        elif p.velocity_i_gain > 0.0:
+            self._vel_int[0] += p.velocity_i_gain * en * h
+            self._vel_int[1] += p.velocity_i_gain * ee * h
+        return an, ae
 
     def _integrate(self, h: float) -> None:
         vel = self._vel

@@ -15,9 +15,9 @@ import pytest
 
 from controllers.envelope import stop_distance
 from neo_flight.config import FollowConfig
-from neo_flight.config_timing import VehicleConfig
+from neo_flight.config_timing import PX4_SIH_VEHICLE, VehicleConfig
 from sim_sitl.dynamics import MulticopterModel, VehicleParams
-from sim_sitl.vehicle_tuning import ARDUCOPTER_SITL_PARAMS, with_response
+from sim_sitl.vehicle_tuning import ARDUCOPTER_SITL_PARAMS, PX4_SIH_PARAMS, with_response
 
 DT = 0.01
 
@@ -26,7 +26,11 @@ def _hovering(params: VehicleParams) -> MulticopterModel:
     m = MulticopterModel(params)
     m.arm()
     m.takeoff(1.8)
-    for _ in range(int(8.0 / DT)):
+    for _ in range(int(20.0 / DT)):  # the PX4 SIH airframe climbs at 0.16 m/s (sim_sitl/vehicle_tuning.py)
+        m.step(DT)
+        if m.state.altitude > 1.75:
+            break
+    for _ in range(int(1.0 / DT)):
         m.step(DT)
     assert m.state.altitude > 1.7
     return m
@@ -145,3 +149,61 @@ def test_flying_another_autopilot_on_the_arducopter_airframe_is_warned_about(cap
     with caplog.at_level(logging.WARNING, logger="neo_flight.app.wiring"):
         make_mission(px4_cfg, perception=None, link=Px4Link(), cue_sinks=[])
     assert not caplog.records
+
+
+def _stop_from_cruise(params: VehicleParams, v: float, cruise_s: float) -> tuple[float, float]:
+    """(speed when the stop began, distance flown until < 0.01 m/s) after `cruise_s` of setpoints at v m/s."""
+    m = _hovering(params)
+    for _ in range(int(cruise_s / DT)):
+        m.set_velocity_body(v, 0.0, 0.0, 0.0)
+        m.step(DT)
+    v0, n0 = m.state.velocity[0], m.state.position[0]
+    for _ in range(int(60.0 / DT)):
+        m.set_velocity_body(0.0, 0.0, 0.0, 0.0)
+        m.step(DT)
+        if abs(m.state.velocity[0]) < 0.01:
+            break
+    assert abs(m.state.velocity[0]) < 0.01
+    return v0, m.state.position[0] - n0
+
+
+def test_px4_sih_airframe_plateaus_then_creeps_on_its_integrator():
+    """PX4's velocity PID against SIH's drag: the P term alone settles at P / (P + drag) of a step (1.8 / 2.8),
+    the integrator then carries the drag; after a zero setpoint it keeps pushing while it unwinds."""
+    p = PX4_SIH_PARAMS
+    plateau = (1.0 / p.velocity_tau_s) / (1.0 / p.velocity_tau_s + p.drag_per_s)
+    m = _hovering(p)
+    speeds = []
+    for k in range(int(30.0 / DT)):
+        m.set_velocity_body(1.0, 0.0, 0.0, 0.0)
+        m.step(DT)
+        if k in (int(1.5 / DT), int(30.0 / DT) - 1):
+            speeds.append(m.state.velocity[0])
+    assert plateau - 0.05 < speeds[0] < plateau + 0.2  # the plateau, the integrator only beginning
+    assert speeds[1] > 0.97  # the integrator has carried the drag
+    v0, s = _stop_from_cruise(p, 1.0, 30.0)
+    assert s > 1.5 * v0 * p.velocity_tau_s * (1.0 + p.velocity_d_gain)  # far beyond the P loop's own lag
+
+
+@pytest.mark.parametrize("v", [0.4, 0.8, 1.2, 1.6, 2.0])
+def test_the_px4_sih_vehicle_section_bounds_its_stops_from_steady_flight(v):
+    """README's `vehicle` section for PX4 SIH (config_timing.PX4_SIH_VEHICLE) against the simulated PX4 airframe
+    after 30 s at speed (the integrator wound up in full: its longest creep), with 10 % to spare."""
+    cfg = PX4_SIH_VEHICLE
+    v0, measured = _stop_from_cruise(PX4_SIH_PARAMS, v, 30.0)
+    model = stop_distance(v0, cfg.velocity_tau_s, cfg.max_decel_mps2)
+    assert model >= 1.1 * measured, f"from {v0:.2f} m/s: model {model:.2f} m, airframe {measured:.2f} m"
+    # and the ArduCopter defaults do not: flying PX4 SIH with them would trust a stop it cannot make
+    default = VehicleConfig()
+    assert stop_distance(v0, default.velocity_tau_s, default.max_decel_mps2) < measured
+
+
+def test_airframes_by_name():
+    """`neo-flight sitl mavlink --airframe NAME`: the tuned airframes, the generic default, a clear error otherwise."""
+    from sim_sitl.vehicle_tuning import airframe
+
+    assert airframe("px4-sih")["params"] is PX4_SIH_PARAMS
+    assert airframe("arducopter")["params"] is ARDUCOPTER_SITL_PARAMS
+    assert airframe("generic") == {}
+    with pytest.raises(ValueError, match="px4-sih"):
+        airframe("iris")

@@ -183,3 +183,35 @@ def test_compare_flies_its_step_on_px4_sih(tmp_path):
     # loop (MPC_XY_VEL_P_ACC 1.8) leaves 1.8/2.8 = 0.64 m/s before the integrator: 63 % is reached, slowly.
     assert 0.0 < f.step63_s < 3.0
     assert math.isfinite(f.stop_s) and math.isfinite(f.takeoff_s)
+
+
+@pytest.mark.long
+def test_the_px4_sih_airframe_against_the_firmware(tmp_path):
+    """`MavlinkVehicle(autopilot="px4")` with the px4-sih airframe (PX4's velocity PID against SIH's drag, from the
+    firmware's parameters) against a fresh SIH, both measured live by `sitl compare`: the step and the speed a
+    step reaches match, and no simulated stop is much shorter than SIH's (the 2 m rule's side). SIH varies from boot
+    to boot: its stop from 0.5 m/s took 1.16 s and 1.32 s on two boots, where the model takes 1.12 s."""
+    from neo_flight.app.commands.sitl_compare import format_table, measure
+    from sim_sitl.mavlink_vehicle import MavlinkVehicle
+    from sim_sitl.vehicle_tuning import airframe
+
+    need_px4()
+    speeds = (0.5, 1.0, 1.4, 2.0)
+    sitl = Px4Sitl(tmp_path, instance=6)
+    try:
+        sitl.start()
+        real = measure(sitl.url, autopilot="px4", wall_limit_s=150.0, stop_speeds=speeds,
+                       link_factory=lambda url, **kw: MavlinkLink(url, target_system=sitl.system_id, **kw))
+    finally:
+        sitl.stop()
+    veh = MavlinkVehicle("tcpin:127.0.0.1:0", autopilot="px4", time_to_ready=2.0, **airframe("px4-sih"))
+    veh.start()
+    try:
+        sim = measure(f"tcp:127.0.0.1:{veh.port}", autopilot="px4", wall_limit_s=150.0, stop_speeds=speeds)
+    finally:
+        veh.close()
+    print(format_table({"PX4 SIH": real, "MavlinkVehicle px4-sih": sim}))
+    assert abs(sim.step63_s - real.step63_s) <= 0.25 * real.step63_s
+    for r, s in zip(real.stop_sweep, sim.stop_sweep):
+        assert abs(s.speed_at_stop_mps - r.speed_at_stop_mps) <= 0.1 * r.speed_at_stop_mps, (r, s)
+        assert s.stop_s >= 0.75 * r.stop_s, (r, s)

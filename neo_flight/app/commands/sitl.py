@@ -28,9 +28,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     m.add_argument("--gcs-sysid", type=int, default=255, help="ground-station system id watched (SYSID_MYGCS)")
     m.add_argument("--no-gcs-failsafe", action="store_true", help="disable the GCS failsafe (FS_GCS_ENABLE=0)")
     m.add_argument("--signing-key", help="MAVLink 2 signing key: 64 hex digits or a passphrase")
-    m.add_argument("--airframe", choices=("arducopter", "generic"), default="arducopter",
+    m.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                   help="flavour: ArduCopter-like GUIDED (default) or PX4-like OFFBOARD")
+    m.add_argument("--airframe", choices=("arducopter", "px4-sih", "generic"), default=None,
                    help="response: arducopter = tuned to the real ArduCopter firmware's measured figures "
-                        "(default); generic = the quicker airframe the lockstep simulator uses")
+                        "(the ardupilot default); px4-sih = PX4 SIH's velocity loop and drag from its parameters "
+                        "(the px4 default); generic = the quicker airframe the lockstep simulator uses")
     m.set_defaults(func=run_mavlink)
     c = sub.add_parser("compare", help="measure a MAVLink copter's response figures (take-off, velocity step, "
                                        "stop, guided timeout, LAND to disarm) on its own clock")
@@ -56,7 +59,8 @@ def run_mavlink(args: argparse.Namespace) -> int:
         guided_timeout=args.guided_timeout,
         gcs_timeout=args.gcs_timeout, fs_gcs_enable=not args.no_gcs_failsafe, gcs_sysid=args.gcs_sysid,
         system_id=args.system_id, signing_key=args.signing_key, home_lat=args.home_lat,
-        home_lon=args.home_lon, home_alt_m=args.home_alt, **_airframe(args.airframe),
+        home_lon=args.home_lon, home_alt_m=args.home_alt, autopilot=args.autopilot,
+        **_airframe(args.airframe or ("px4-sih" if args.autopilot == "px4" else "arducopter")),
     )
     print(f"simulated MAVLink vehicle (system {args.system_id}) on {args.mavlink}"
           f" (port {vehicle.port}); Ctrl-C to stop", file=sys.stderr)
@@ -78,11 +82,9 @@ def _time_to_ready(args: argparse.Namespace) -> float:
 
 
 def _airframe(name: str) -> dict:
-    if name == "generic":
-        return {}
-    from sim_sitl.vehicle_tuning import ARDUCOPTER_LAND_DISARM_S, ARDUCOPTER_SITL_PARAMS
+    from sim_sitl.vehicle_tuning import airframe
 
-    return {"params": ARDUCOPTER_SITL_PARAMS, "land_disarm_s": ARDUCOPTER_LAND_DISARM_S}
+    return airframe(name)
 
 
 def run_compare(args: argparse.Namespace) -> int:
