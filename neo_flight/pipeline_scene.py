@@ -17,6 +17,7 @@ from neo_flight.config import EstimationConfig, FlightConfig
 from neo_flight.errors import EstimationError, InvalidInputError
 from neo_flight.estimation import GeometricEstimator, NeoEstimator, Recalibrator, RegressionEstimator
 from neo_flight.estimation.fusion import neo_variance_m2
+from neo_flight.estimation.lateral_extent import pixel_lateral_span
 from neo_flight.estimation.vest_width import VEST_WIDTH_METHOD, VestWidthEstimator
 from neo_flight.perception.vest import VEST_CLASS
 from neo_flight.pipeline_regions import _grown, unoccluded_part
@@ -48,6 +49,12 @@ def object_estimate(det: Detection, method: str, distance: float, intr: CameraIn
     span = (z * (det.box.x1 - intr.cx) / intr.fx, z * (det.box.x2 - intr.cx) / intr.fx)  # issue 14: extent
     return ObjectEstimate(det, method, z, intr.bearing(u), pos, extrapolated, score, depth_age_s=depth_age_s,
                           span_x=span, truncated=det.box.touches_edge(intr.width, intr.height, margin=2.0))
+
+
+#: Classes long enough to be seen obliquely, whose box edge nearer the path is their far end: their extent comes
+#: from their own depth pixels (estimation/lateral_extent.py). Thin ones (a bicycle, a person) keep the box's,
+#: where background fills most of the box and their own pixels are few.
+_LONG_CLASSES = frozenset({"car", "truck", "bus"})
 
 
 def _trusted(method: str, *, reliable: bool, blurred: bool, posture: str) -> bool:
@@ -195,6 +202,11 @@ class SceneEstimators:
             log.debug("vest_width: %s", exc)
             return []
 
+    def _pixel_span(self, depth: DepthMap, region: Box, intr: CameraIntrinsics) -> tuple[float, float] | None:
+        """The object's lateral extent in `region` (frame px) from its own Neo depths, or None."""
+        return pixel_lateral_span(depth.scores, depth.to_map(region), self.neo.m, self.neo.s,
+                                  px_per_map_px=depth.frame_width / depth.width, cx=intr.cx, fx=intr.fx)
+
     def obstacles(self, dets: list[Detection], vip_box: Box | None, depth: DepthMap | None,
                   depth_age: float | None, intr: CameraIntrinsics, rejected: Counter) -> list[ObjectEstimate]:
         """Every configured method's estimate of each obstacle; Neo reads only the part of a box the VIP
@@ -212,8 +224,12 @@ class SceneEstimators:
                             rejected["neo_occluded_by_vip"] += 1
                             continue
                         score = self.neo_score(depth, region)
-                        out.append(object_estimate(d, "neo", self.neo.distance_from_score(score), intr,
-                                                   score=score, depth_age_s=depth_age))
+                        est = object_estimate(d, "neo", self.neo.distance_from_score(score), intr,
+                                              score=score, depth_age_s=depth_age)
+                        span = self._pixel_span(depth, region, intr) if d.class_name in _LONG_CLASSES else None
+                        if span is not None:
+                            est = dataclasses.replace(est, span_x=span, span_at_edge_depth=True)
+                        out.append(est)
                     elif method == "geometric":
                         out.append(object_estimate(d, "geometric", geo.distance(d.box, d.class_name), intr))
                 except (EstimationError, InvalidInputError) as exc:

@@ -69,6 +69,9 @@ class ObjectEstimate:
     truncated: bool = False
     #: Fused estimates: whether Neo and Geometric agreed within their error models (None: one method).
     consistent: bool | None = None
+    #: `span_x` holds the object's own lateral extent, each edge from the depth of the pixels there, not
+    #: both box edges at the near depth.
+    span_at_edge_depth: bool = False
 
 
 @dataclass(frozen=True)

@@ -43,19 +43,24 @@ def class_family(name: str) -> str:
     return _FAMILIES.get(str(name).lower(), str(name).lower())
 
 
-def nearest_lateral(span: tuple[float, float] | None, centre_lateral: float, x_vip: float) -> float:
+def nearest_lateral(span: tuple[float, float] | None, centre_lateral: float, x_vip: float,
+                    at_edge_depth: bool = False) -> float:
     """Signed lateral offset (m) from the VIP's path to the nearest point of the object's ground
     extent; 0 when the path runs through it.
 
-    `span` holds the box edges placed at the object's measured (near) depth. For an object seen
+    `at_edge_depth`: `span` is the object's own extent (neo_flight/estimation/lateral_extent.py), used as it
+    is. Otherwise `span` holds the box edges placed at the object's measured (near) depth. For an object seen
     obliquely the edge nearer the path is often its far end, at a greater depth, so the edge at the
     near depth over-states how far the object reaches towards the path; the box centre under-states
     it. The estimate is the midpoint of the two (the extent at half width)."""
     if span is None:
         return centre_lateral
     lo, hi = sorted(span)
-    c = centre_lateral + x_vip
-    lo, hi = 0.5 * (lo + c) - x_vip, 0.5 * (hi + c) - x_vip
+    if at_edge_depth:
+        lo, hi = lo - x_vip, hi - x_vip
+    else:
+        c = centre_lateral + x_vip
+        lo, hi = 0.5 * (lo + c) - x_vip, 0.5 * (hi + c) - x_vip
     if lo <= 0.0 <= hi:
         return 0.0
     return lo if lo > 0.0 else hi

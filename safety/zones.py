@@ -232,7 +232,7 @@ class HazardZones:
             if not (math.isfinite(x) and math.isfinite(z)):
                 dropped += 1
                 continue
-            lateral, ahead = nearest_lateral(est.span_x, x - xv, xv), z - zv
+            lateral, ahead = nearest_lateral(est.span_x, x - xv, xv, est.span_at_edge_depth), z - zv
             d = math.hypot(lateral, ahead)
             if d > self._track_range:
                 continue

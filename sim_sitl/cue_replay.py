@@ -7,7 +7,8 @@ the fusion or the cue policy, replay yesterday's flights, and `strict_cue_metric
 change does on the very same perception output. That is how issue 14's false alarms were found and
 fixed; `python -m sim_sitl.cue_replay RUN_DIR ...` prints each run's strict figures and the pool.
 
-The records must carry what the zones use: each estimate's `det_score`, `span_x` and `truncated`
+The records must carry what the zones use: each estimate's `det_score`, `span_x` (with
+`span_at_edge_depth`) and `truncated`
 (`neo_flight/app/mission.py` logs them since issue 14).
 """
 from __future__ import annotations
@@ -32,7 +33,8 @@ def _estimate(e: Mapping[str, Any], det: Detection) -> ObjectEstimate:
     span = tuple(e["span_x"]) if e.get("span_x") else None
     return ObjectEstimate(det, e["method"], float(e["distance"]), float(e["bearing"]), tuple(e["position"]),
                           bool(e.get("extrapolated", False)), e.get("score"), e.get("depth_age_s"), span,
-                          bool(e.get("truncated", False)))
+                          bool(e.get("truncated", False)),
+                          span_at_edge_depth=bool(e.get("span_at_edge_depth", False)))
 
 
 def estimates_of(items: Iterable[Mapping[str, Any]]) -> list[ObjectEstimate]:

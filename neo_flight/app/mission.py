@@ -476,6 +476,7 @@ def _est(e: ObjectEstimate) -> dict:
         # what the hazard zones use, so a log can be replayed through them (issue 14)
         "det_score": d.score,
         "span_x": e.span_x,
+        "span_at_edge_depth": e.span_at_edge_depth,
         "truncated": e.truncated,
         "depth_age_s": e.depth_age_s,
     }
