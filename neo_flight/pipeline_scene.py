@@ -205,7 +205,8 @@ class SceneEstimators:
     def _pixel_span(self, depth: DepthMap, region: Box, intr: CameraIntrinsics) -> tuple[float, float] | None:
         """The object's lateral extent in `region` (frame px) from its own Neo depths, or None."""
         return pixel_lateral_span(depth.scores, depth.to_map(region), self.neo.m, self.neo.s,
-                                  px_per_map_px=depth.frame_width / depth.width, cx=intr.cx, fx=intr.fx)
+                                  px_per_map_px=depth.frame_width / depth.width, cx=intr.cx, fx=intr.fx,
+                                  stride=self.config.stride)
 
     def obstacles(self, dets: list[Detection], vip_box: Box | None, depth: DepthMap | None,
                   depth_age: float | None, intr: CameraIntrinsics, rejected: Counter) -> list[ObjectEstimate]:

@@ -82,3 +82,10 @@ def test_unreadable_boxes_give_none(bad):
     else:
         box = Box(10.0, 10.0, 10.5, 10.5)
     assert pixel_lateral_span(depth, box, m, s, px_per_map_px=1.0, cx=CX, fx=FX) is None
+
+
+def test_a_stride_reads_the_same_side():
+    depth, box = _parked_car(side_m=-2.0)
+    full = pixel_lateral_span(depth, box, 1.0, 0.0, px_per_map_px=1.0, cx=CX, fx=FX)
+    strided = pixel_lateral_span(depth, box, 1.0, 0.0, px_per_map_px=1.0, cx=CX, fx=FX, stride=2)
+    assert strided[1] == pytest.approx(full[1], abs=0.05)

@@ -35,11 +35,12 @@ SPAN_PERCENTILE = 5.0
 
 def pixel_lateral_span(scores: np.ndarray, map_box: Box, m: float, s: float, *, px_per_map_px: float,
                        cx: float, fx: float, rows_frac: float = SPAN_ROWS_FRAC,
-                       percentile: float = SPAN_PERCENTILE) -> tuple[float, float] | None:
+                       percentile: float = SPAN_PERCENTILE, stride: int = 1) -> tuple[float, float] | None:
     """(left, right) lateral x (m, camera frame, x right) of the object in `map_box` (depth-map pixels) of
     `scores` (depth-like, larger = farther), each pixel at its depth m * score + s; `px_per_map_px` scales a
-    map column to frame pixels, `cx`, `fx` are the frame's intrinsics. None when the box holds too few pixels,
-    a non-finite score or a depth <= 0."""
+    map column to frame pixels, `cx`, `fx` are the frame's intrinsics; `stride` reads every stride-th row and
+    column (as `estimation.stride` does for the LT score). None when the box holds too few pixels, a non-finite
+    score or a depth <= 0."""
     h, w = scores.shape
     box = map_box.clipped(w, h)
     if box is None or not (math.isfinite(fx) and fx > 0.0):
@@ -47,13 +48,14 @@ def pixel_lateral_span(scores: np.ndarray, map_box: Box, m: float, s: float, *, 
     r0 = int(math.floor(box.y1))
     r1 = max(r0 + 1, int(math.ceil(box.y1 + rows_frac * box.height)))
     c0, c1 = int(math.floor(box.x1)), int(math.ceil(box.x2))
-    block = np.asarray(scores[r0:r1, c0:c1], dtype=np.float64)
+    step = max(1, int(stride))
+    block = np.asarray(scores[r0:r1:step, c0:c1:step], dtype=np.float64)
     if block.size < 4 or not np.all(np.isfinite(block)):
         return None
     z = m * block + s
     if not np.all(z > 0.0):
         return None
-    u = (np.arange(c0, c1, dtype=np.float64) + 0.5) * px_per_map_px
+    u = (np.arange(c0, c1, step, dtype=np.float64) + 0.5) * px_per_map_px
     lateral = z * ((u - cx) / fx)[None, :]
     lo, hi = np.percentile(lateral, [percentile, 100.0 - percentile])
     return float(lo), float(hi)
