@@ -194,14 +194,13 @@ class SimRunner(TruthRecorder):
             self._origin = (0.0, 0.0, 0.0)
             return
         from sim_sitl.mavlink_vehicle import MavlinkVehicle
-        from sim_sitl.vehicle_tuning import ARDUCOPTER_LAND_DISARM_S, ARDUCOPTER_SITL_PARAMS
+        from sim_sitl.vehicle_tuning import airframe
 
         realtime = self.opts.realtime
         # The airframe measured on the real ArduCopter firmware (sim_sitl/vehicle_tuning.py), not the quicker
         # generic one: a simulator quicker than the autopilot is optimistic about the 2 m rule.
         self.vehicle = MavlinkVehicle("udpin:127.0.0.1:0", clock=None if not realtime else self.clock,
-                                      time_to_ready=2.0, realtime=False, params=ARDUCOPTER_SITL_PARAMS,
-                                      land_disarm_s=ARDUCOPTER_LAND_DISARM_S)
+                                      time_to_ready=2.0, realtime=False, **airframe("arducopter"))
         self._place_model(n0, e0, yaw0)
         link_cfg = dataclasses.replace(self.cfg.link, kind="mavlink")
         url, tlog_path = f"udpout:127.0.0.1:{self.vehicle.port}", str(tlog) if tlog else None

@@ -28,7 +28,7 @@ import math
 from sim_sitl.dynamics import VehicleParams, with_params
 
 __all__ = ["ARDUCOPTER_SITL_PARAMS", "ARDUCOPTER_LAND_DISARM_S", "PX4_SIH_PARAMS", "PX4_SIH_LAND_DISARM_S",
-           "airframe", "AIRFRAMES", "with_response"]
+           "airframe", "AIRFRAMES", "AUTOPILOT_AIRFRAMES", "with_response"]
 
 #: Dynamics of the ArduCopter-like flavour (see the module docstring for where each number comes from).
 ARDUCOPTER_SITL_PARAMS: VehicleParams = with_params(
@@ -83,10 +83,14 @@ AIRFRAMES: dict[str, tuple[VehicleParams, float] | None] = {
     "px4-sih": (PX4_SIH_PARAMS, PX4_SIH_LAND_DISARM_S),
     "generic": None,
 }
+#: The airframe measured for each flavour of the simulated vehicle (`MavlinkVehicle(autopilot=...)`).
+AUTOPILOT_AIRFRAMES = {"ardupilot": "arducopter", "px4": "px4-sih"}
 
 
 def airframe(name: str) -> dict:
-    """`MavlinkVehicle` keyword arguments of the airframe `name` (AIRFRAMES; {} = the generic default)."""
+    """`MavlinkVehicle` keyword arguments of the airframe `name` (AIRFRAMES; {} = the generic default);
+    an autopilot flavour's name (AUTOPILOT_AIRFRAMES) gives the airframe measured for it."""
+    name = AUTOPILOT_AIRFRAMES.get(name, name)
     try:
         entry = AIRFRAMES[name]
     except KeyError:

@@ -205,5 +205,6 @@ def test_airframes_by_name():
     assert airframe("px4-sih")["params"] is PX4_SIH_PARAMS
     assert airframe("arducopter")["params"] is ARDUCOPTER_SITL_PARAMS
     assert airframe("generic") == {}
+    assert airframe("px4") == airframe("px4-sih") and airframe("ardupilot") == airframe("arducopter")
     with pytest.raises(ValueError, match="px4-sih"):
         airframe("iris")

@@ -60,7 +60,7 @@ def run_mavlink(args: argparse.Namespace) -> int:
         gcs_timeout=args.gcs_timeout, fs_gcs_enable=not args.no_gcs_failsafe, gcs_sysid=args.gcs_sysid,
         system_id=args.system_id, signing_key=args.signing_key, home_lat=args.home_lat,
         home_lon=args.home_lon, home_alt_m=args.home_alt, autopilot=args.autopilot,
-        **_airframe(args.airframe or ("px4-sih" if args.autopilot == "px4" else "arducopter")),
+        **_airframe(args.airframe or args.autopilot),
     )
     print(f"simulated MAVLink vehicle (system {args.system_id}) on {args.mavlink}"
           f" (port {vehicle.port}); Ctrl-C to stop", file=sys.stderr)
@@ -82,6 +82,7 @@ def _time_to_ready(args: argparse.Namespace) -> float:
 
 
 def _airframe(name: str) -> dict:
+    """The vehicle's airframe keywords by airframe or autopilot name (imported late: sim_sitl is not the CLI's)."""
     from sim_sitl.vehicle_tuning import airframe
 
     return airframe(name)
