@@ -96,3 +96,19 @@ def test_a_box_cut_by_the_frame_side_is_placed_by_neo_and_its_ground_contact_cap
     capped = fuse_estimate([_est(det, "neo", 9.0, truncated=True), _est(det, "geometric", 5.0, truncated=True),
                             _est(det, "ground", 8.0, truncated=True)])
     assert capped.distance == 5.0  # a cut box's height bounds its distance from above
+
+
+def test_neo_disagreeing_with_geometric_and_the_ground_is_outvoted():
+    """`adversarial` seed 4 (realistic), a bystander 7.6 m away: Neo 4.6 m, Geometric 10.1 m, ground 13.3 m."""
+    det = Detection(box_on_ground(12.0), "person", 0.8)
+    neo, geo, ground = _est(det, "neo", 4.62), _est(det, "geometric", 10.11), _est(det, "ground", 13.27)
+    alone = fuse_estimate([neo, geo])
+    assert alone.method == "neo" and alone.consistent is False  # the nearer, as before, without the ground
+    out = fuse_estimate([neo, geo, ground])
+    assert out.consistent is True and 10.11 < out.distance < 13.27  # between the two that agree
+    # Neo agreeing with the ground contact is not outvoted: Neo 5 m, Geometric 11 m, the ground 8 m
+    near = fuse_estimate([_est(det, "neo", 5.0), _est(det, "geometric", 11.0), _est(det, "ground", 8.0)])
+    assert near.consistent is False and near.distance < 8.0
+    # Geometric and the ground disagreeing: the false-positive mark, the nearer, as before
+    fp = fuse_estimate([neo, geo, _est(det, "ground", 25.0)])
+    assert fp.consistent is False and fp.distance == pytest.approx(4.62)

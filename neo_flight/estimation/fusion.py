@@ -27,6 +27,14 @@ does not (a bottom row hidden or raised). When it disagrees with Geometric the r
 mark of a false positive, and Neo then reads the ground under the box too, so Neo agreeing with
 Geometric within Neo's wide gate is no evidence. Replayed over 15 realistic flights (issue 14):
 wrong cues 26 -> 13 with the ground estimate, against the same imminent recall.
+
+Neo outvoted: when Neo disagrees with Geometric (so the nearer, Neo, would be returned) and also with the
+ground contact, while Geometric and the ground contact agree with each other, the two independent estimates
+(a class-height prior, a ground-plane ratio) outvote the one, and their inverse-variance mean is returned,
+consistent. A real depth network reads a bystander at 7.6 m 35 % short for seconds (`adversarial` seed 4,
+realistic: "imminent, 1.5 m" for a person 7.6 m from the VIP). Replayed over the 60 realistic flights of
+2026-12-24 (6 scenarios x seeds 0-9): wrong cues 18 -> 16, every imminent and caution episode cued as before;
+`adversarial` strict precision 0.885 -> 0.920.
 """
 from __future__ import annotations
 
@@ -82,7 +90,15 @@ def fuse_estimate(estimates: Sequence[ObjectEstimate], preferred: str = "neo") -
         # (Neo then reads the ground under it too, so Neo agreeing with Geometric is no evidence)
         nearer = base if base.distance <= ground.distance else ground
         return dataclasses.replace(nearer, consistent=False)
+    if geo is not None and base.method == "neo" and base.consistent is False and _disagrees(base, ground):
+        return _with_ground(geo, ground)  # Neo outvoted by two estimates that agree (module doc)
     return _with_ground(base, ground)
+
+
+def _disagrees(neo: ObjectEstimate, ground: ObjectEstimate) -> bool:
+    """Whether Neo and the ground contact disagree beyond `GATE_SIGMA` of their combined log-distance error."""
+    return abs(math.log(neo.distance / ground.distance)) > GATE_SIGMA * math.hypot(
+        neo_sigma_log(neo.distance), GROUND_SIGMA_LOG)
 
 
 def _truncated_with_ground(rest: Sequence[ObjectEstimate], ground: ObjectEstimate) -> ObjectEstimate:
