@@ -17,6 +17,11 @@ just as the uplink goes dark, so the drone flies on at v for L + T_hold before i
 (1') is (1) with L + T_hold in place of L, so every formula below holds with that sum as the latency;
 `blackout_hold_s` gives T_hold and the mission adds it to the reaction time (one more term, no rule eased).
 
+Stale track: (1) counts L from the capture of the frame the command acts on. Through a run of missed
+detections the newest accepted capture is older, by the track's age a, and a VIP who stopped just after it is
+seen no sooner than a frame after now, so the mission uses max(L, a + one frame + T_hold) as the latency
+(`FollowMission.reaction_s(track)`; a lost track holds and has no envelope to size).
+
 S_stop from the vehicle model: the autopilot's horizontal velocity loop is a first-order lag of time
 constant tau whose deceleration is limited to a (vehicle.velocity_tau_s, vehicle.max_decel_mps2).
 After a zero setpoint from speed v:  dv/dt = -min(v / tau, a).

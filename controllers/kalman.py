@@ -30,7 +30,7 @@ from neo_flight.config import FilterConfig, checked_section
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import VIP_SOURCES, VipMeasurement, VipTrack
 
-__all__ = ["VipFilter", "REJECT_REASONS", "process_noise", "NEAREST_SMOOTH_S"]
+__all__ = ["VipFilter", "REJECT_REASONS", "process_noise", "NEAREST_SMOOTH_S", "NEAREST_DISAGREE_M"]
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +40,21 @@ log = logging.getLogger(__name__)
 #: not the VIP, then holds the drone back. A source that reads near for longer than this window reads near
 #: in full; a single near reading still pulls its source's value down by its share of the window.
 NEAREST_SMOOTH_S = 0.2
+
+#: When `nearest` reads this far below the filtered distance the sources disagree, and the filter's VIP speed
+#: may be the far sources drifting (a bending VIP's box shrinks: the box sources read the VIP walking away).
+#: The same 0.3 m at which the follow controller stops trusting the fused rate (controllers/follow.py,
+#: NEAREST_TRUST_M).
+NEAREST_DISAGREE_M = 0.3
+#: While they disagree, each source's readings move to the query time no faster than the source's own readings
+#: do: the least-squares slope of its readings of the last this many seconds, floored at no relative motion
+#: (15 frames at 30 FPS: about 0.2 m/s of noise at 0.1 m a reading).
+NEAREST_RATE_S = 0.5
+
+#: The sources whose failure a posture or truncation check can see: the box sources (controllers/kalman.py's
+#: `nearest` leaves Neo out only while these are corroborated, see VipFilter).
+BOX_SOURCES = ("regression", "geometric", "vest_width")
+HEIGHT_SOURCES = ("regression", "geometric")
 
 #: Why a measurement can be rejected (the second half of each `rejected` key).
 REJECT_REASONS = (
@@ -88,6 +103,20 @@ class VipFilter:
     seated VIP makes the box sources (and so the fused value) read too far while Neo reads
     near; only implausibly small readings (below the floor) are ignored. Readings passed with
     is_vip=False count too (conservative: the d_min rules then keep clear of them as well).
+
+    Neo in `nearest` (`nearest_neo`): with "always" it counts like every source. With "corroborated" (the
+    default) it counts unless a height source (Regression, Geometric) and the vest width both have recent
+    readings and no box reading has been in doubt for `neo_doubt_hold_s`. A frame is in doubt when one of
+    its box readings comes flagged (posture, truncation, blur) or it is not the identified VIP's; the box
+    sources are in doubt while at least `neo_doubt_fraction` of the frames of the last `neo_doubt_window_s`
+    were (the per-frame posture check trips on box jitter alone in 1 frame of 6; a bend or a sit holds it).
+    Why: a posture fools the height sources or the width, not both, and the check sees it; a real monocular
+    network is off by 20-35 % for seconds (issue 14), and as one vote in a minimum it held the drone out of
+    the band on a VIP the three box sources agreed on. The residual risk is stated in the README.
+
+    When the sources disagree (`nearest` more than NEAREST_DISAGREE_M below the filtered distance) a source's
+    readings are moved to the query time no faster than they move themselves (NEAREST_RATE_S): the filter's
+    VIP speed may then be the far sources' drift, and moving a near reading away with it undid the near reading.
     """
 
     def __init__(self, config: FilterConfig | None = None) -> None:
@@ -119,6 +148,9 @@ class VipFilter:
         #: source -> its recent credible-candidate readings (t, distance), oldest first (for `nearest`).
         self._recent: dict[str, deque[tuple[float, float]]] = {}
         self._bearing = 0.0
+        #: (t, in doubt) of the recent frames with box readings, and the last time the box sources were in doubt.
+        self._box_frames: deque[tuple[float, bool]] = deque()
+        self._doubt_t: float | None = None
 
     def clear_counters(self) -> None:
         self.rejected.clear()
@@ -262,6 +294,8 @@ class VipFilter:
         on a depth map `depth_age_s` old gets variance + (depth_age_sigma_mps * age)^2.
         """
         bearings = []
+        measurements = list(measurements)
+        self._note_doubt(t, measurements, is_vip)
         for m in measurements:
             var = m.variance
             if not m.reliable:
@@ -333,6 +367,30 @@ class VipFilter:
         # Readings from before a (re)initialisation describe another state of affairs.
         self._recent = {k: deque(r for r in v if r[0] >= t) for k, v in self._recent.items()}
 
+    def _note_doubt(self, t: float, measurements: list[VipMeasurement], is_vip: bool) -> None:
+        """Fold one frame's box readings into the doubt window (class doc, `nearest_neo`)."""
+        box = [m for m in measurements if m.source in BOX_SOURCES]
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            return
+        if not box or not math.isfinite(t):
+            return
+        c = self.config
+        self._box_frames.append((t, (not is_vip) or any(not m.reliable for m in box)))
+        while self._box_frames and self._box_frames[0][0] < t - c.neo_doubt_window_s:
+            self._box_frames.popleft()
+        flagged = sum(1 for _, f in self._box_frames if f)
+        if flagged and flagged >= c.neo_doubt_fraction * len(self._box_frames):
+            self._doubt_t = t if self._doubt_t is None else max(self._doubt_t, t)
+
+    def _neo_left_out(self, t: float, live: set[str]) -> bool:
+        """Whether `nearest` leaves Neo out at t: corroborated height and width sources, no doubt (class doc)."""
+        c = self.config
+        if c.nearest_neo != "corroborated" or "vest_width" not in live or not live.intersection(HEIGHT_SOURCES):
+            return False
+        return self._doubt_t is None or t - self._doubt_t > c.neo_doubt_hold_s
+
     def _all_sources_persistently_rejected(self) -> bool:
         # "Every source" = every source that has reported since the last accepted update;
         # a source that is not running (e.g. Neo disabled) cannot veto a re-initialisation.
@@ -342,23 +400,40 @@ class VipFilter:
     def _remember(self, source: str, t: float, z: float) -> None:
         q = self._recent.setdefault(source, deque())
         q.append((t, z))
-        while q and q[0][0] < t - NEAREST_SMOOTH_S:
+        while q and q[0][0] < t - max(NEAREST_SMOOTH_S, NEAREST_RATE_S):
             q.popleft()
 
     def _nearest(self, t: float, d: float, vip_speed: float) -> float | None:
         """Smallest over sources of the source's mean recent reading at t (class doc, `NEAREST_SMOOTH_S`)."""
+        window = self.config.nearest_window_s
+        live = {k for k, r in self._recent.items() if r and 0.0 <= t - r[-1][0] <= window}
+        if self._neo_left_out(t, live):
+            live.discard("neo")
+        best = self._smallest(t, d, vip_speed, live)
+        if best is not None and d - best > NEAREST_DISAGREE_M:
+            best = self._smallest(t, d, vip_speed, live, own_rate=True)
+        return best
+
+    def _smallest(self, t: float, d: float, vip_speed: float, sources: Iterable[str],
+                  own_rate: bool = False) -> float | None:
+        """The smallest over `sources` of the mean of its readings of its last NEAREST_SMOOTH_S, each moved to
+        t with the VIP at `vip_speed` and the drone's own flight; readings below the floor are not credible."""
         floor = self.config.nearest_floor_ratio * d
         best: float | None = None
-        for readings in self._recent.values():
-            if not readings or not 0.0 <= t - readings[-1][0] <= self.config.nearest_window_s:
-                continue
+        for source in sources:
+            readings = self._recent[source]
             t_last = readings[-1][0]
+            cap = _slope(readings, t_last - NEAREST_RATE_S) if own_rate else None
             moved = []
             for t_i, z in readings:
                 if t_i < t_last - NEAREST_SMOOTH_S:
                     continue
-                # Move the reading to the query time: the VIP's filtered speed less the drone's own flight.
-                z_now = z + vip_speed * (t - t_i) - self.own.displacement(t_i, t)
+                # Move the reading to the query time: the VIP's speed less the drone's own flight (while the
+                # sources disagree, at most as fast as this source's own readings move).
+                step = vip_speed * (t - t_i) - self.own.displacement(t_i, t)
+                if cap is not None:
+                    step = min(step, max(0.0, cap) * (t - t_i))
+                z_now = z + step
                 if z_now >= floor:
                     moved.append(z_now)
             if moved:
@@ -375,3 +450,18 @@ class VipFilter:
     def counters(self) -> Mapping[str, int]:
         """All rejection counters, `source:reason` -> count."""
         return dict(self.rejected)
+
+
+def _slope(readings: Iterable[tuple[float, float]], since: float) -> float:
+    """Least-squares slope (m/s) of the (t, z) readings at or after `since`; 0 (no relative motion) with fewer
+    than 5 readings or no time spread."""
+    pts = [(t, z) for t, z in readings if t >= since]
+    if len(pts) < 5:
+        return 0.0
+    n = len(pts)
+    mt = sum(t for t, _ in pts) / n
+    mz = sum(z for _, z in pts) / n
+    stt = sum((t - mt) ** 2 for t, _ in pts)
+    if stt <= 1e-12:
+        return 0.0
+    return sum((t - mt) * (z - mz) for t, z in pts) / stt

@@ -175,8 +175,8 @@ class SceneEstimators:
         # An unreliable reference (posture, truncation) leaves Neo and the vest width trusted; a blurred crop, none.
         # Neo's readings carry Neo's own error model (real PyDNet: 25 % in log distance, estimation/fusion.py),
         # not the filter's fixed variance: weighed as a few-centimetre source, a Neo reading 20 % short held
-        # the filter while it gated out the two box sources that agreed with each other (issue 14). It still
-        # governs every d_min rule through `nearest` when it reads near.
+        # the filter while it gated out the two box sources that agreed with each other (issue 14). It governs
+        # the d_min rules through `nearest` when it reads near while the box sources are in doubt (controllers/kalman.py).
         measurements = tuple(
             VipMeasurement(frame.t, e.distance, e.method, e.bearing,
                            neo_variance_m2(e.distance) if e.method == "neo" else None,

@@ -81,13 +81,12 @@ def test_default_walk_with_real_delays_keeps_the_rule(seed):
 
 
 @pytest.mark.long
-@pytest.mark.xfail(strict=True, reason="issue 13 is open: at 0.2 s latency the stopping envelope needs about 3.8 m "
-                                       "to follow the 1.3 m/s segment, and the drone lags past 4 m each time the VIP "
-                                       "sets off from a stop: band 0.89-0.94 over seeds 0-4 (README)")
-@pytest.mark.parametrize("seed", range(5))
-def test_default_walk_with_real_delays_stays_in_band(seed):
-    m, _, _ = _default_walk(seed)
-    assert m["follow"]["time_in_band_frac"] >= 0.95
+@pytest.mark.xfail(strict=True, reason="issue 13: at 0.2 s latency the stopping envelope needs about 3.8 m to follow "
+                                       "the 1.3 m/s segment, and the drone lags past 4 m each time the VIP sets off "
+                                       "from a stop: band 0.88-0.95 over seeds 0-4, one seed of five reaches 0.95 (README)")
+def test_default_walk_with_real_delays_stays_in_band():
+    bands = {seed: _default_walk(seed)[0]["follow"]["time_in_band_frac"] for seed in range(5)}
+    assert min(bands.values()) >= 0.95, bands
 
 
 def test_results_arrive_at_capture_plus_latency_never_earlier():
@@ -102,6 +101,35 @@ def test_results_arrive_at_capture_plus_latency_never_earlier():
         assert "vip_distance" in r["truth"] and "guarded" in r
     # the latency the envelope counts covers what was measured
     assert max(r["reaction_s"] for r in frames[-30:]) >= max(r["command_t"] - r["capture_t"] for r in frames[-30:])
+
+
+def test_a_stale_track_lengthens_the_reaction_the_envelope_counts():
+    """Through missed detections the drone flies blind since the newest accepted capture: the reaction time
+    the envelope counts is the latency p95 + a frame + the autopilot's setpoint hold, and never below the
+    track's age + a frame + that hold (controllers/envelope.py, "stale track")."""
+    from neo_flight.app.mission import FollowMission
+    from neo_flight.config import FlightConfig
+    from neo_flight.types import MonotonicClock, VipTrack
+
+    class _Link:  # no autopilot here: the hold is the configured link.guided_timeout_s
+        setpoint_hold_s = None
+
+    cfg = FlightConfig()
+    m = FollowMission(cfg, perception=None, link=_Link(), clock=MonotonicClock())
+    for _ in range(50):
+        m.latency.add(0.2)
+    frame, hold = 1.0 / cfg.camera.fps, cfg.link.guided_timeout_s
+    base = 0.2 + frame + hold
+    assert m.reaction_s() == pytest.approx(base)
+
+    def track(age: float) -> VipTrack:
+        return VipTrack(10.0, 3.0, 0.0, 0.01, "tracking" if age < 0.5 else "coasting", age, nearest=2.9, bearing=0.0)
+
+    assert m.reaction_s(track(0.2)) == pytest.approx(base)  # every frame accepted: the latency covers it
+    assert m.reaction_s(track(0.6)) == pytest.approx(0.6 + frame + hold)  # 0.4 s of misses on top
+    assert m.reaction_s(track(float("inf"))) == pytest.approx(base)  # a lost track holds; no envelope to size
+    # and the controller's envelope then allows less forward speed at the same distance
+    assert m.controller.stop_envelope(3.5, m.reaction_s(track(0.6))) < m.controller.stop_envelope(3.5, base) - 0.1
 
 
 class _Inner:

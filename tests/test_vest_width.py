@@ -8,6 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+import controllers.kalman as kalman
+
 from neo_flight.config import FlightConfig
 from neo_flight.errors import EstimationError
 from neo_flight.estimation.vest_width import VestWidthEstimator
@@ -106,10 +108,23 @@ def test_the_bend_keeps_2m_with_the_vest_width_source():
     assert m["vip_distance_error_m"]["vest_width"]["count"] > 0
 
 
-def test_without_the_vest_width_source_the_same_bend_breaks_the_rule():
-    """The same flight with the height sources and Neo only: the test above can fail, and this is why."""
+def test_with_the_height_sources_alone_the_same_bend_breaks_the_rule():
+    """The same flight with Regression and Geometric only: the test above can fail, and this is why."""
+    cfg = FlightConfig()
+    cfg = dataclasses.replace(cfg, estimation=dataclasses.replace(
+        cfg.estimation, vip_methods=["regression", "geometric"]))
+    m, rep = _adversarial_bend(cfg)
+    assert rep.true_min_m < 2.0
+
+
+def test_without_the_width_neo_holds_the_bend_only_if_disagreeing_readings_are_not_moved_away(monkeypatch):
+    """Height sources and Neo: `nearest` keeps the rule because, with the sources disagreeing, it no longer
+    moves the near readings to the command time at the far sources' drift (controllers/kalman.py)."""
     cfg = FlightConfig()
     cfg = dataclasses.replace(cfg, estimation=dataclasses.replace(
         cfg.estimation, vip_methods=["regression", "neo", "geometric"]))
-    m, rep = _adversarial_bend(cfg)
-    assert rep.true_min_m < 2.0
+    _, rep = _adversarial_bend(cfg)
+    assert rep.true_min_m >= 2.0 and not rep.violations, rep.true_min_m
+    monkeypatch.setattr(kalman, "NEAREST_DISAGREE_M", float("inf"))  # the filter's speed always: the old rule
+    _, old = _adversarial_bend(cfg)
+    assert old.true_min_m < 2.0

@@ -280,7 +280,7 @@ class FollowMission:
                 self._takeoff(t, errs)
             elif action in ("follow", "backoff"):
                 bearing = track.bearing if track is not None else 0.0
-                reaction = self.reaction_s()
+                reaction = self.reaction_s(track)
                 if track is not None:
                     command = self.controller.update(track, bearing, telemetry, reaction_s=reaction)
                 else:
@@ -308,13 +308,23 @@ class FollowMission:
             errs.append(self._count("act", exc))
         return command, guarded
 
-    def reaction_s(self) -> float:
+    def reaction_s(self, track: VipTrack | None = None) -> float:
         """Capture -> command latency p95 plus one frame interval (a stop just after a capture is seen a
         frame later), plus the autopilot's hold on our last setpoint through an uplink blackout (equation
-        1' in controllers/envelope.py): the reaction time the stopping envelope counts."""
+        1' in controllers/envelope.py): the reaction time the stopping envelope counts.
+
+        With a `track`, never less than its age (the time since the capture of the newest measurement it
+        accepted) plus the frame interval and the hold: through a run of missed detections the drone has
+        been flying blind since that capture, and a VIP who stopped just after it is seen no sooner
+        (controllers/envelope.py, "stale track")."""
         link_cfg = self.config.link
         hold = blackout_hold_s(self.link, link_cfg.guided_timeout_s if link_cfg.kind == "mavlink" else None)
-        return self.latency.value + 1.0 / max(self.config.camera.fps, 1.0) + hold
+        frame = 1.0 / max(self.config.camera.fps, 1.0)
+        reaction = self.latency.value + frame + hold
+        age = getattr(track, "age", None)
+        if isinstance(age, (int, float)) and math.isfinite(age) and age > 0.0:
+            reaction = max(reaction, age + frame + hold)
+        return reaction
 
     def _takeoff(self, t: float, errs: list[str]) -> None:
         if t - self._last_takeoff_try < 2.0:
@@ -390,7 +400,7 @@ class FollowMission:
             rec["latency"] = scene.latency
             rec["result_t"] = scene.t + scene.latency
             rec["scene_frame"] = scene.frame_index  # the frame these estimates were captured from
-            rec["reaction_s"] = self.reaction_s()
+            rec["reaction_s"] = self.reaction_s(r.track)  # the one the envelope counted, staleness included
             rec["identity_ambiguous"] = scene.identity_ambiguous
             rec["recalibrated"] = scene.recalibrated
             rec["neo_coefficients"] = scene.neo_coefficients

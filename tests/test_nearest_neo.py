@@ -1,0 +1,149 @@
+"""`nearest` and Neo (controllers/kalman.py, `nearest_neo`), and `nearest` when the sources disagree.
+
+Neo is one vote in `nearest` only while the box sources are in doubt: a real monocular network reads 20-35 %
+short for seconds (issue 14), and the three box sources (two heights, one width) see what fools them. These
+tests drive the real VipFilter with hand-made readings; the thresholds are the config's own values.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+import controllers.kalman as kalman
+from controllers.kalman import NEAREST_DISAGREE_M, VipFilter
+from neo_flight.config import FilterConfig
+from neo_flight.errors import ConfigError
+from neo_flight.types import VipMeasurement
+
+DT = 1.0 / 30.0
+BOX_M = 3.8
+NEO_SHORT_M = 2.9  # Neo 0.9 m short, as PyDNet-like drift reads it at 4 m for seconds
+
+
+def _frame(t: float, *, neo: float = NEO_SHORT_M, box: float = BOX_M, reliable: bool = True,
+           width: bool = True) -> list[VipMeasurement]:
+    ms = [VipMeasurement(t, box, "regression", 0.0, reliable=reliable),
+          VipMeasurement(t, box, "geometric", 0.0, reliable=reliable),
+          VipMeasurement(t, neo, "neo", 0.0)]
+    if width:
+        ms.append(VipMeasurement(t, box, "vest_width", 0.0, reliable=reliable))
+    return ms
+
+
+def _fly(f: VipFilter, t0: float, seconds: float, **kw) -> list:
+    tracks = []
+    k = 0
+    while k * DT < seconds:
+        t = t0 + k * DT
+        tracks.append(f.update_measurements(t, _frame(t, **kw)))
+        k += 1
+    return tracks
+
+
+def test_corroborated_box_sources_leave_a_lone_short_neo_out_of_nearest():
+    f = VipFilter()
+    track = _fly(f, 0.0, 2.0)[-1]
+    assert track.nearest == pytest.approx(BOX_M, abs=0.02)
+    assert track.governing_distance == pytest.approx(min(BOX_M, track.distance), abs=1e-9)
+
+
+def test_always_keeps_neo_in_nearest():
+    f = VipFilter(FilterConfig(nearest_neo="always"))
+    assert _fly(f, 0.0, 2.0)[-1].nearest == pytest.approx(NEO_SHORT_M, abs=0.02)
+
+
+def test_without_the_width_source_neo_counts():
+    """Two height sources fail together (a bend shrinks the box): without the width they corroborate nothing."""
+    f = VipFilter()
+    assert _fly(f, 0.0, 2.0, width=False)[-1].nearest == pytest.approx(NEO_SHORT_M, abs=0.02)
+
+
+def test_flagged_box_readings_bring_neo_back_and_it_stays_for_the_hold():
+    cfg = FilterConfig()
+    f = VipFilter(cfg)
+    _fly(f, 0.0, 2.0)
+    # the VIP bends: every box reading comes flagged; within the doubt window Neo governs again
+    flagged = _fly(f, 2.0, cfg.neo_doubt_window_s + 0.1, reliable=False)
+    assert flagged[-1].nearest == pytest.approx(NEO_SHORT_M, abs=0.02)
+    t_end = 2.0 + cfg.neo_doubt_window_s + 0.1
+    after = _fly(f, t_end, cfg.neo_doubt_hold_s + 0.5)
+    # the doubt ends within the window's last fifth of flagged frames (0.1 s), the hold runs from there
+    held = [tr for tr in after if tr.t - t_end < cfg.neo_doubt_hold_s - 0.05]
+    late = [tr for tr in after if tr.t - t_end > cfg.neo_doubt_hold_s + 0.2 * cfg.neo_doubt_window_s + 0.05]
+    assert held and all(tr.nearest == pytest.approx(NEO_SHORT_M, abs=0.02) for tr in held)
+    assert late and all(tr.nearest == pytest.approx(BOX_M, abs=0.02) for tr in late)
+
+
+def test_box_jitter_flags_on_a_minority_of_frames_do_not_bring_neo_back():
+    """The per-frame posture check trips on box jitter alone (1 frame in 6 on the realistic profile)."""
+    f = VipFilter()
+    _fly(f, 0.0, 2.0)
+    tracks = []
+    for k in range(90):
+        t = 2.0 + k * DT
+        tracks.append(f.update_measurements(t, _frame(t, reliable=(k % 6 != 0))))
+    assert all(tr.nearest == pytest.approx(BOX_M, abs=0.02) for tr in tracks)
+
+
+def test_readings_not_of_the_identified_vip_bring_neo_back():
+    f = VipFilter()
+    _fly(f, 0.0, 2.0)
+    track = None
+    for k in range(30):
+        t = 2.0 + k * DT
+        track = f.update_measurements(t, _frame(t), is_vip=False)
+    assert track.nearest == pytest.approx(NEO_SHORT_M, abs=0.02)
+
+
+def test_reset_forgets_the_doubt():
+    f = VipFilter()
+    _fly(f, 0.0, 1.0, reliable=False)
+    f.reset()
+    assert _fly(f, 5.0, 2.0)[-1].nearest == pytest.approx(BOX_M, abs=0.02)
+
+
+def test_disagreeing_sources_do_not_move_a_near_reading_away(monkeypatch):
+    """The drone flies at 1 m/s at a VIP who stopped and bends: the height sources read the VIP walking away
+    (their box shrinks), the width reads the approach. The filter's VIP speed is then the drift; moved to the
+    query time with it, the width's readings would be undone. With the sources disagreeing they are moved at
+    the drone's own speed (no relative motion): `nearest` is the mean of the width's recent readings."""
+    def excess_over_the_width(f: VipFilter) -> list[float]:
+        out, width = [], []
+        for k in range(36):
+            t = k * DT
+            f.own_speed(t, 1.0)
+            true = 4.0 - 1.0 * t
+            far = true * (1.0 + 0.8 * t)
+            width.append((t, true))
+            tr = f.update_measurements(t, [VipMeasurement(t, far, "regression", 0.0),
+                                           VipMeasurement(t, far, "geometric", 0.0),
+                                           VipMeasurement(t, true, "vest_width", 0.0)])
+            recent = [z for t_i, z in width if t_i >= t - kalman.NEAREST_SMOOTH_S - 1e-9]
+            nearest = f.track(t + 0.2).nearest  # the command time, 0.2 s after the capture
+            if tr.distance - nearest > NEAREST_DISAGREE_M:
+                out.append(nearest - sum(recent) / len(recent))
+        return out
+
+    new = excess_over_the_width(VipFilter())
+    assert len(new) > 20 and max(abs(e) for e in new) <= 1.0 * DT  # one frame's closure: the window's edge
+    monkeypatch.setattr(kalman, "NEAREST_DISAGREE_M", float("inf"))  # always the filter's speed: the old rule
+    assert max(excess_over_the_width(VipFilter())) > 0.3
+
+
+def test_agreeing_sources_still_move_readings_with_the_filter():
+    assert NEAREST_DISAGREE_M == pytest.approx(0.3)
+    f = VipFilter()
+    for k in range(45):
+        t = k * DT
+        d = 4.0 - 1.0 * t
+        f.update_measurements(t, [VipMeasurement(t, d, "regression", 0.0), VipMeasurement(t, d, "vest_width", 0.0)])
+    t = 44 * DT
+    assert f.track(t + 0.2).nearest == pytest.approx(4.0 - t - 0.2, abs=0.03)
+
+
+def test_the_new_keys_are_validated():
+    with pytest.raises(ConfigError):
+        VipFilter(dataclasses.replace(FilterConfig(), nearest_neo="sometimes"))
+    with pytest.raises(ConfigError):
+        VipFilter(dataclasses.replace(FilterConfig(), neo_doubt_fraction=0.0))
