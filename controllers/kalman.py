@@ -51,9 +51,9 @@ NEAREST_DISAGREE_M = 0.3
 #: (15 frames at 30 FPS: about 0.2 m/s of noise at 0.1 m a reading).
 NEAREST_RATE_S = 0.5
 
-#: The sources whose failure a posture or truncation check can see: the box sources (controllers/kalman.py's
-#: `nearest` leaves Neo out only while these are corroborated, see VipFilter).
-BOX_SOURCES = ("regression", "geometric", "vest_width")
+#: The box sources a bend or a sit fools (the vest box shortens, they read far); a turn narrows the box and fools
+#: the width instead. `nearest` leaves Neo out while one of these and the width have recent readings and these
+#: are not in doubt (VipFilter).
 HEIGHT_SOURCES = ("regression", "geometric")
 
 #: Why a measurement can be rejected (the second half of each `rejected` key).
@@ -106,13 +106,16 @@ class VipFilter:
 
     Neo in `nearest` (`nearest_neo`): with "always" it counts like every source. With "corroborated" (the
     default) it counts unless a height source (Regression, Geometric) and the vest width both have recent
-    readings and no box reading has been in doubt for `neo_doubt_hold_s`. A frame is in doubt when one of
-    its box readings comes flagged (posture, truncation, blur) or it is not the identified VIP's; the box
-    sources are in doubt while at least `neo_doubt_fraction` of the frames of the last `neo_doubt_window_s`
-    were (the per-frame posture check trips on box jitter alone in 1 frame of 6; a bend or a sit holds it).
-    Why: a posture fools the height sources or the width, not both, and the check sees it; a real monocular
-    network is off by 20-35 % for seconds (issue 14), and as one vote in a minimum it held the drone out of
-    the band on a VIP the three box sources agreed on. The residual risk is stated in the README.
+    readings and the height sources have not been in doubt for `neo_doubt_hold_s`. A frame's height readings
+    are in doubt when one comes flagged (posture, truncation, blur) or the frame is not the identified VIP's;
+    the heights are in doubt while at least `neo_doubt_fraction` of their frames of the last
+    `neo_doubt_window_s` were, or the last `neo_doubt_consecutive` were (the onset of a bend). The per-frame
+    posture check trips on box jitter alone in 1 frame of 6, mostly for a frame or two; a bend or a sit holds
+    it. Why: a bend or a sit, the postures that make the box sources read far, fools the height sources and
+    the check sees it (then Neo counts); a turn fools only the width, and the heights stay right. A real
+    monocular network is off by 20-35 % for seconds (issue 14), and as one vote in a minimum it held the
+    drone out of the band on a VIP the three box sources agreed on. The residual risk (a posture that fools
+    both kinds unflagged) is stated in the README.
 
     When the sources disagree (`nearest` more than NEAREST_DISAGREE_M below the filtered distance) a source's
     readings are moved to the query time no faster than they move themselves (NEAREST_RATE_S): the filter's
@@ -148,8 +151,9 @@ class VipFilter:
         #: source -> its recent credible-candidate readings (t, distance), oldest first (for `nearest`).
         self._recent: dict[str, deque[tuple[float, float]]] = {}
         self._bearing = 0.0
-        #: (t, in doubt) of the recent frames with box readings, and the last time the box sources were in doubt.
-        self._box_frames: deque[tuple[float, bool]] = deque()
+        #: (t, in doubt) of the recent frames with height-source readings, and the last time they were in doubt.
+        self._height_frames: deque[tuple[float, bool]] = deque()
+        self._doubt_run = 0
         self._doubt_t: float | None = None
 
     def clear_counters(self) -> None:
@@ -368,24 +372,29 @@ class VipFilter:
         self._recent = {k: deque(r for r in v if r[0] >= t) for k, v in self._recent.items()}
 
     def _note_doubt(self, t: float, measurements: list[VipMeasurement], is_vip: bool) -> None:
-        """Fold one frame's box readings into the doubt window (class doc, `nearest_neo`)."""
-        box = [m for m in measurements if m.source in BOX_SOURCES]
+        """Fold one frame's height-source readings into the doubt window (class doc, `nearest_neo`)."""
+        heights = [m for m in measurements if m.source in HEIGHT_SOURCES]
         try:
             t = float(t)
         except (TypeError, ValueError):
             return
-        if not box or not math.isfinite(t):
+        if not heights or not math.isfinite(t):
             return
         c = self.config
-        self._box_frames.append((t, (not is_vip) or any(not m.reliable for m in box)))
-        while self._box_frames and self._box_frames[0][0] < t - c.neo_doubt_window_s:
-            self._box_frames.popleft()
-        flagged = sum(1 for _, f in self._box_frames if f)
-        if flagged and flagged >= c.neo_doubt_fraction * len(self._box_frames):
+        frames = self._height_frames
+        in_doubt = (not is_vip) or any(not m.reliable for m in heights)
+        frames.append((t, in_doubt))
+        while frames and frames[0][0] < t - c.neo_doubt_window_s:
+            frames.popleft()
+        self._doubt_run = self._doubt_run + 1 if in_doubt else 0
+        flagged = sum(1 for _, f in frames if f)
+        # a lasting flag (a bend, a sit), or its onset: jitter alone rarely flags this many frames in a row
+        if (flagged and flagged >= c.neo_doubt_fraction * len(frames)) or self._doubt_run >= c.neo_doubt_consecutive:
             self._doubt_t = t if self._doubt_t is None else max(self._doubt_t, t)
 
     def _neo_left_out(self, t: float, live: set[str]) -> bool:
-        """Whether `nearest` leaves Neo out at t: corroborated height and width sources, no doubt (class doc)."""
+        """Whether `nearest` leaves Neo out at t: a height source and the width live, the heights not in doubt
+        (class doc)."""
         c = self.config
         if c.nearest_neo != "corroborated" or "vest_width" not in live or not live.intersection(HEIGHT_SOURCES):
             return False

@@ -83,9 +83,11 @@ class FilterConfig:
     depth_age_sigma_mps: float = F(1.0, lo=0.0)
     #: Whether Neo counts for `nearest` while the box sources corroborate each other (controllers/kalman.py).
     nearest_neo: str = F("corroborated", choices=("corroborated", "always"))
-    #: The box sources are in doubt while this share of the frames of the last window had a flagged box reading...
+    #: The height sources are in doubt while this share of their frames of the last window was flagged, or the
+    #: last `neo_doubt_consecutive` frames were ...
     neo_doubt_fraction: float = F(0.8, lo=0.0, lo_open=True, hi=1.0)
     neo_doubt_window_s: float = F(0.5, lo=0.0, lo_open=True)
+    neo_doubt_consecutive: int = F(5, lo=1)
     #: ... and Neo counts again for `nearest` until this long after the doubt.
     neo_doubt_hold_s: float = F(1.0, lo=0.0)
 

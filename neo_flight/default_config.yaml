@@ -100,9 +100,10 @@ filter:                  # VIP distance Kalman filter (constant velocity)
   nearest_floor_ratio: 0.5     # readings below this share of the filtered distance are not credible for `nearest`
   unreliable_variance_scale: 4.0  # variance multiplier for measurements flagged unreliable (bend/sit/truncation)
   depth_age_sigma_mps: 1.0     # Neo on a depth map `age` s old: variance + (this * age)^2
-  nearest_neo: corroborated    # Neo counts for `nearest` unless height and width box sources agree undoubted; always: it always counts
-  neo_doubt_fraction: 0.8      # box sources in doubt while this share of the last window's frames had a flagged box reading
+  nearest_neo: corroborated    # Neo counts for `nearest` only while the height sources are in doubt; always: it always counts
+  neo_doubt_fraction: 0.8      # height sources in doubt while this share of their frames of the last window was flagged,
   neo_doubt_window_s: 0.5
+  neo_doubt_consecutive: 5     # or this many frames in a row (a bend's onset)
   neo_doubt_hold_s: 1.0        # s Neo keeps counting after the doubt
 
 vehicle:                 # the airframe's velocity response, for the stopping envelope (controllers/envelope.py)

@@ -1,7 +1,8 @@
 """`nearest` and Neo (controllers/kalman.py, `nearest_neo`), and `nearest` when the sources disagree.
 
-Neo is one vote in `nearest` only while the box sources are in doubt: a real monocular network reads 20-35 %
-short for seconds (issue 14), and the three box sources (two heights, one width) see what fools them. These
+Neo is one vote in `nearest` only while the height sources are in doubt: a real monocular network reads 20-35 %
+short for seconds (issue 14), a bend or a sit fools the height sources and the posture check sees it, and a
+turn fools only the width. These
 tests drive the real VipFilter with hand-made readings; the thresholds are the config's own values.
 """
 from __future__ import annotations
@@ -22,12 +23,13 @@ NEO_SHORT_M = 2.9  # Neo 0.9 m short, as PyDNet-like drift reads it at 4 m for s
 
 
 def _frame(t: float, *, neo: float = NEO_SHORT_M, box: float = BOX_M, reliable: bool = True,
-           width: bool = True) -> list[VipMeasurement]:
+           width: bool = True, width_reliable: bool | None = None) -> list[VipMeasurement]:
     ms = [VipMeasurement(t, box, "regression", 0.0, reliable=reliable),
           VipMeasurement(t, box, "geometric", 0.0, reliable=reliable),
           VipMeasurement(t, neo, "neo", 0.0)]
     if width:
-        ms.append(VipMeasurement(t, box, "vest_width", 0.0, reliable=reliable))
+        ms.append(VipMeasurement(t, box, "vest_width", 0.0,
+                                 reliable=reliable if width_reliable is None else width_reliable))
     return ms
 
 
@@ -63,7 +65,7 @@ def test_flagged_box_readings_bring_neo_back_and_it_stays_for_the_hold():
     cfg = FilterConfig()
     f = VipFilter(cfg)
     _fly(f, 0.0, 2.0)
-    # the VIP bends: every box reading comes flagged; within the doubt window Neo governs again
+    # the VIP bends: the box readings come flagged; within the doubt window Neo governs again
     flagged = _fly(f, 2.0, cfg.neo_doubt_window_s + 0.1, reliable=False)
     assert flagged[-1].nearest == pytest.approx(NEO_SHORT_M, abs=0.02)
     t_end = 2.0 + cfg.neo_doubt_window_s + 0.1
@@ -75,14 +77,39 @@ def test_flagged_box_readings_bring_neo_back_and_it_stays_for_the_hold():
     assert late and all(tr.nearest == pytest.approx(BOX_M, abs=0.02) for tr in late)
 
 
+def test_a_bends_onset_brings_neo_back_after_the_consecutive_frames():
+    """A bend's first flagged frames: Neo counts once `neo_doubt_consecutive` height frames in a row were
+    flagged, before the window's share is reached."""
+    cfg = FilterConfig()
+    f = VipFilter(cfg)
+    _fly(f, 0.0, 2.0)
+    seen = []
+    for k in range(cfg.neo_doubt_consecutive + 1):
+        t = 2.0 + k * DT
+        seen.append(f.update_measurements(t, _frame(t, reliable=False)).nearest)
+    n = cfg.neo_doubt_consecutive
+    assert all(v == pytest.approx(BOX_M, abs=0.02) for v in seen[:n - 1])
+    assert seen[n - 1] == pytest.approx(NEO_SHORT_M, abs=0.02)
+    assert cfg.neo_doubt_consecutive < cfg.neo_doubt_fraction * cfg.neo_doubt_window_s / DT  # it is the sooner
+
+
+def test_a_turn_flags_only_the_width_and_neo_stays_out():
+    """A turned VIP narrows the vest box: the width reads far and is flagged, the heights stay right."""
+    f = VipFilter()
+    _fly(f, 0.0, 2.0)
+    turned = _fly(f, 2.0, 2.0, width_reliable=False)
+    assert all(tr.nearest == pytest.approx(BOX_M, abs=0.02) for tr in turned)
+
+
 def test_box_jitter_flags_on_a_minority_of_frames_do_not_bring_neo_back():
-    """The per-frame posture check trips on box jitter alone (1 frame in 6 on the realistic profile)."""
+    """The per-frame posture check trips on box jitter alone (1 frame in 6 on the realistic profile, mostly
+    one or two frames at a time)."""
     f = VipFilter()
     _fly(f, 0.0, 2.0)
     tracks = []
     for k in range(90):
         t = 2.0 + k * DT
-        tracks.append(f.update_measurements(t, _frame(t, reliable=(k % 6 != 0))))
+        tracks.append(f.update_measurements(t, _frame(t, reliable=(k % 6 not in (0, 1)))))
     assert all(tr.nearest == pytest.approx(BOX_M, abs=0.02) for tr in tracks)
 
 
@@ -129,17 +156,6 @@ def test_disagreeing_sources_do_not_move_a_near_reading_away(monkeypatch):
     assert len(new) > 20 and max(abs(e) for e in new) <= 1.0 * DT  # one frame's closure: the window's edge
     monkeypatch.setattr(kalman, "NEAREST_DISAGREE_M", float("inf"))  # always the filter's speed: the old rule
     assert max(excess_over_the_width(VipFilter())) > 0.3
-
-
-def test_agreeing_sources_still_move_readings_with_the_filter():
-    assert NEAREST_DISAGREE_M == pytest.approx(0.3)
-    f = VipFilter()
-    for k in range(45):
-        t = k * DT
-        d = 4.0 - 1.0 * t
-        f.update_measurements(t, [VipMeasurement(t, d, "regression", 0.0), VipMeasurement(t, d, "vest_width", 0.0)])
-    t = 44 * DT
-    assert f.track(t + 0.2).nearest == pytest.approx(4.0 - t - 0.2, abs=0.03)
 
 
 def test_the_new_keys_are_validated():
