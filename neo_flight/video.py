@@ -263,6 +263,8 @@ def _hud(img, record, track, truth, hazards, scale, thick) -> None:
         info.append(f"alt {tel['altitude']:.1f} m")
     if finite_or_none(tel.get("battery")) is not None:
         info.append(f"bat {tel['battery']:.0f}%")
+    if finite_or_none(tel.get("battery_voltage")) is not None:
+        info.append(f"{tel['battery_voltage']:.2f} V")
     if info:
         s = "  ".join(info)
         (tw, _), _ = cv2.getTextSize(s, _FONT, scale, thick)

@@ -36,7 +36,8 @@ def _step(t: float, i: int, distance: float = 3.0, yaw: float = 0.0) -> tuple[Fr
         vip_estimates=(ObjectEstimate(vip, "regression", distance, 0.0, (0.0, 0.0, distance)),),
         obstacles=(ObjectEstimate(car, "neo", 5.0, -0.4, (-2.0, 0.0, 5.0)),), latency=0.04)
     track = VipTrack(t, distance, 0.0, 0.01, "tracking", 0.0, bearing=0.0)
-    tel = Telemetry(t, True, "GUIDED", (10.0, 5.0, -1.6), 1.6, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), 76.0, 0.2, True)
+    tel = Telemetry(t, True, "GUIDED", (10.0, 5.0, -1.6), 1.6, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), 76.0, 0.2, True,
+                    battery_voltage=11.46)
     hz = Hazard(7, "car", "caution", math.hypot(-2.0, 2.0), "left", t - 1, t, lateral=-2.0, ahead=2.0)
     cues = [Cue(t, "car ahead left, three metres", "hazard", "caution", 7)] if i == 1 else []
     cmd = VelocityCommand(0.2, 0.0, 0.0, 0.0, t=t)
@@ -99,6 +100,7 @@ def test_state_is_the_newest_snapshot_with_positions(served):
         assert key in s
     assert s["t"] == pytest.approx(100.4) and s["state"] == "follow" and s["vip_distance_m"] == pytest.approx(3.2)
     assert s["battery"] == 76.0 and s["link_ok"] is True and s["latency_s"] == pytest.approx(0.04)
+    assert s["battery_voltage_v"] == pytest.approx(11.46)  # the pack voltage the supervisor watches, shown beside %
     # drone at (10, 5) facing north, VIP 3.2 m ahead; the car 2 m ahead of the VIP and 2 m to their left
     assert (s["drone"]["n"], s["drone"]["e"]) == (10.0, 5.0)
     assert s["vip"]["n"] == pytest.approx(13.2) and s["vip"]["e"] == pytest.approx(5.0)
@@ -224,3 +226,13 @@ def test_port_in_use_is_a_clear_error(served):
     _, server, _ = served
     with pytest.raises(ViewError, match="pick another"):
         ViewServer(LiveFeed(), "127.0.0.1", server.port).start()
+
+
+def test_a_pack_voltage_not_reported_is_shown_as_unknown():
+    """Tello and autopilots without a battery monitor report no voltage: the view says None, not NaN or 0."""
+    from neo_flight.view.state import EMPTY_STATE, build_state
+
+    assert EMPTY_STATE["battery_voltage_v"] is None
+    tel = {"battery": 60.0, "battery_voltage": float("nan"), "link_ok": True}
+    assert build_state({"t": 1.0, "telemetry": tel}, [], [])["battery_voltage_v"] is None
+    assert build_state({"t": 1.0, "telemetry": {**tel, "battery_voltage": 11.1}}, [], [])["battery_voltage_v"] == 11.1

@@ -123,7 +123,7 @@ def _setpoint_rate(history: Sequence[HistoryPoint], window_s: float = 2.0) -> fl
 
 EMPTY_STATE: dict[str, Any] = {
     "t": None, "state": "waiting", "reason": "no frame yet", "action": None, "vip_distance_m": None,
-    "battery": None, "link_ok": None, "drone": None, "vip": None, "hazards": [], "track": {"drone": [], "vip": []},
+    "battery": None, "battery_voltage_v": None, "link_ok": None, "drone": None, "vip": None, "hazards": [], "track": {"drone": [], "vip": []},
     "distance_history": [], "cues": [], "landing_confirmed": False,
 }
 
@@ -145,6 +145,7 @@ def build_state(record: Mapping[str, Any], history: Sequence[HistoryPoint], cues
         "vip_distance_m": _num(_get(track, "distance")) if _get(track, "status") in _PLACED else None,
         "vip_track_status": _get(track, "status"),
         "battery": _num(_get(tel, "battery")),
+        "battery_voltage_v": _num(_get(tel, "battery_voltage")),  # the whole pack; None when not reported
         "link_ok": bool(_get(tel, "link_ok")) if tel else False,
         "heartbeat_age_s": _num(_get(tel, "heartbeat_age")),
         "autopilot_mode": _get(tel, "mode"),

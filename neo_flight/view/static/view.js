@@ -133,7 +133,8 @@
     const d = s.vip_distance_m, band = s.band_m || [2, 4];
     setText("vip-distance", d === null ? "not seen" : fmt(d, 2, " m") + (s.vip_track_status === "coasting" ? " (coasting)" : ""),
       d === null ? "warn" : d < band[0] ? "bad" : d > band[1] ? "warn" : "ok");
-    setText("battery", fmt(s.battery, 0, " %"), s.battery === null ? "" : s.battery < 25 ? "bad" : s.battery < 40 ? "warn" : "ok");
+    const volts = s.battery_voltage_v === null || s.battery_voltage_v === undefined ? "" : ", " + fmt(s.battery_voltage_v, 2, " V");
+    setText("battery", fmt(s.battery, 0, " %") + volts, s.battery === null ? "" : s.battery < 25 ? "bad" : s.battery < 40 ? "warn" : "ok");
     setText("link", s.link_ok ? `ok (heartbeat ${fmt(s.heartbeat_age_s, 1)} s)` : "LOST", s.link_ok ? "ok" : "bad");
     setText("autopilot", `${s.autopilot_mode || "--"}${s.armed ? ", armed" : s.armed === false ? ", disarmed" : ""}` +
       (s.pilot_override ? ", PILOT OVERRIDE" : ""), s.pilot_override ? "warn" : "");
