@@ -81,7 +81,8 @@ class FilterConfig:
     #: Speed (m/s, 1 sigma) the VIP may have moved at since a stale depth map: a Neo reading on a
     #: map `age` s old gets variance + (depth_age_sigma_mps * age)^2.
     depth_age_sigma_mps: float = F(1.0, lo=0.0)
-    #: Whether Neo counts for `nearest` while the box sources corroborate each other (controllers/kalman.py).
+    #: "corroborated": Neo counts for `nearest` only while the height sources are in doubt (or no height source
+    #: and width are both live); "always": it always counts (controllers/kalman.py, VipFilter).
     nearest_neo: str = F("corroborated", choices=("corroborated", "always"))
     #: The height sources are in doubt while this share of their frames of the last window was flagged, or the
     #: last `neo_doubt_consecutive` frames were ...
