@@ -25,6 +25,7 @@ from typing import Iterable, Mapping
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from controllers.height_doubt import HEIGHT_SOURCES, HeightDoubt
 from controllers.own_motion import OwnMotion
 from neo_flight.config import FilterConfig, checked_section
 from neo_flight.errors import InvalidInputError
@@ -51,10 +52,6 @@ NEAREST_DISAGREE_M = 0.3
 #: (15 frames at 30 FPS: about 0.2 m/s of noise at 0.1 m a reading).
 NEAREST_RATE_S = 0.5
 
-#: The box sources a bend or a sit fools (the vest box shortens, they read far); a turn narrows the box and fools
-#: the width instead. `nearest` leaves Neo out while one of these and the width have recent readings and these
-#: are not in doubt (VipFilter).
-HEIGHT_SOURCES = ("regression", "geometric")
 
 #: Why a measurement can be rejected (the second half of each `rejected` key).
 REJECT_REASONS = (
@@ -104,18 +101,20 @@ class VipFilter:
     near; only implausibly small readings (below the floor) are ignored. Readings passed with
     is_vip=False count too (conservative: the d_min rules then keep clear of them as well).
 
-    Neo in `nearest` (`nearest_neo`): with "always" it counts like every source. With "corroborated" (the
-    default) it counts unless a height source (Regression, Geometric) and the vest width both have recent
-    readings and the height sources have not been in doubt for `neo_doubt_hold_s`. A frame's height readings
-    are in doubt when one comes flagged (posture, truncation, blur) or the frame is not the identified VIP's;
-    the heights are in doubt while at least `neo_doubt_fraction` of their frames of the last
-    `neo_doubt_window_s` were, or the last `neo_doubt_consecutive` were (the onset of a bend). The per-frame
-    posture check trips on box jitter alone in 1 frame of 6, mostly for a frame or two; a bend or a sit holds
-    it. Why: a bend or a sit, the postures that make the box sources read far, fools the height sources and
-    the check sees it (then Neo counts); a turn fools only the width, and the heights stay right. A real
-    monocular network is off by 20-35 % for seconds (issue 14), and as one vote in a minimum it held the
-    drone out of the band on a VIP the three box sources agreed on. The residual risk (a posture that fools
-    both kinds unflagged) is stated in the README.
+    The height sources' doubt and the stopped-VIP witness (`stop_witness`) are controllers/height_doubt.py's: while
+    the heights are in doubt (a bend, a sit, the posture check sees it), `nearest` also counts where the VIP would
+    be had they stopped when the doubt began.
+
+    Neo in `nearest` (`nearest_neo`): with "always" it counts like every source. With "corroborated" it counts
+    unless a height source (Regression, Geometric) and the vest width both have recent readings and the height
+    sources have not been in doubt for `neo_doubt_hold_s`. With "unwitnessed" (the default) it counts only
+    where neither kind of box source stands nor a witness: while a height source or the width has no recent
+    readings, or while the heights are in doubt (and not `neo_doubt_consecutive` frames clear again) with no
+    stopped-VIP witness anchored. A real monocular network
+    is off by 20-35 % for seconds (issue 14): as one vote in a minimum it held the drone out of the band on a
+    VIP the three box sources agreed on, and through bends and sits it read 0.5-1 m short or 0.8 m far by
+    chance, no witness either way. The residual risk (a posture that fools both kinds unflagged) is stated in
+    the README.
 
     When the sources disagree (`nearest` more than NEAREST_DISAGREE_M below the filtered distance) a source's
     readings are moved to the query time no faster than they move themselves (NEAREST_RATE_S): the filter's
@@ -151,10 +150,8 @@ class VipFilter:
         #: source -> its recent credible-candidate readings (t, distance), oldest first (for `nearest`).
         self._recent: dict[str, deque[tuple[float, float]]] = {}
         self._bearing = 0.0
-        #: (t, in doubt) of the recent frames with height-source readings, and the last time they were in doubt.
-        self._height_frames: deque[tuple[float, bool]] = deque()
-        self._doubt_run = 0
-        self._doubt_t: float | None = None
+        #: The height sources' doubt and the stopped-VIP witness.
+        self._doubt = HeightDoubt(self.config)
 
     def clear_counters(self) -> None:
         self.rejected.clear()
@@ -299,7 +296,9 @@ class VipFilter:
         """
         bearings = []
         measurements = list(measurements)
-        self._note_doubt(t, measurements, is_vip)
+        state = (self._t, float(self._kf.x[0, 0]), float(self._kf.x[1, 0])) \
+            if self._initialised and self._t is not None else None
+        self._doubt.note(t, measurements, is_vip, state)
         for m in measurements:
             var = m.variance
             if not m.reliable:
@@ -370,35 +369,18 @@ class VipFilter:
         self._consecutive_rejects.clear()
         # Readings from before a (re)initialisation describe another state of affairs.
         self._recent = {k: deque(r for r in v if r[0] >= t) for k, v in self._recent.items()}
-
-    def _note_doubt(self, t: float, measurements: list[VipMeasurement], is_vip: bool) -> None:
-        """Fold one frame's height-source readings into the doubt window (class doc, `nearest_neo`)."""
-        heights = [m for m in measurements if m.source in HEIGHT_SOURCES]
-        try:
-            t = float(t)
-        except (TypeError, ValueError):
-            return
-        if not heights or not math.isfinite(t):
-            return
-        c = self.config
-        frames = self._height_frames
-        in_doubt = (not is_vip) or any(not m.reliable for m in heights)
-        frames.append((t, in_doubt))
-        while frames and frames[0][0] < t - c.neo_doubt_window_s:
-            frames.popleft()
-        self._doubt_run = self._doubt_run + 1 if in_doubt else 0
-        flagged = sum(1 for _, f in frames if f)
-        # a lasting flag (a bend, a sit), or its onset: jitter alone rarely flags this many frames in a row
-        if (flagged and flagged >= c.neo_doubt_fraction * len(frames)) or self._doubt_run >= c.neo_doubt_consecutive:
-            self._doubt_t = t if self._doubt_t is None else max(self._doubt_t, t)
+        self._doubt.forget_states()
 
     def _neo_left_out(self, t: float, live: set[str]) -> bool:
-        """Whether `nearest` leaves Neo out at t: a height source and the width live, the heights not in doubt
-        (class doc)."""
+        """Whether `nearest` leaves Neo out at t (class doc, `nearest_neo`)."""
         c = self.config
-        if c.nearest_neo != "corroborated" or "vest_width" not in live or not live.intersection(HEIGHT_SOURCES):
+        if c.nearest_neo == "always" or "vest_width" not in live or not live.intersection(HEIGHT_SOURCES):
             return False
-        return self._doubt_t is None or t - self._doubt_t > c.neo_doubt_hold_s
+        doubt = self._doubt
+        if c.nearest_neo == "unwitnessed":
+            # heights positively clear again (the run that releases a witness) end the doubt for Neo too
+            return not doubt.in_doubt(t) or doubt.clear or doubt.anchored
+        return not doubt.in_doubt(t)
 
     def _all_sources_persistently_rejected(self) -> bool:
         # "Every source" = every source that has reported since the last accepted update;
@@ -421,6 +403,9 @@ class VipFilter:
         best = self._smallest(t, d, vip_speed, live)
         if best is not None and d - best > NEAREST_DISAGREE_M:
             best = self._smallest(t, d, vip_speed, live, own_rate=True)
+        witness = self._doubt.witness(t, self.own.displacement)
+        if witness is not None and witness >= self.config.nearest_floor_ratio * d and (best is None or witness < best):
+            best = witness
         return best
 
     def _smallest(self, t: float, d: float, vip_speed: float, sources: Iterable[str],

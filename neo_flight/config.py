@@ -81,15 +81,19 @@ class FilterConfig:
     #: Speed (m/s, 1 sigma) the VIP may have moved at since a stale depth map: a Neo reading on a
     #: map `age` s old gets variance + (depth_age_sigma_mps * age)^2.
     depth_age_sigma_mps: float = F(1.0, lo=0.0)
-    #: "corroborated": Neo counts for `nearest` only while the height sources are in doubt (or no height source
-    #: and width are both live); "always": it always counts (controllers/kalman.py, VipFilter).
-    nearest_neo: str = F("corroborated", choices=("corroborated", "always"))
+    #: "unwitnessed": Neo counts for `nearest` only while no height source or no width is live, or while the
+    #: heights are in doubt with no stopped-VIP witness; "corroborated": while the heights are in doubt (or no
+    #: height source and width are both live); "always": it always counts (controllers/kalman.py, VipFilter).
+    nearest_neo: str = F("unwitnessed", choices=("unwitnessed", "corroborated", "always"))
+    #: While the height sources are in doubt, `nearest` also counts where the VIP would be had they stopped when
+    #: the doubt began (controllers/kalman.py, VipFilter).
+    stop_witness: bool = True
     #: The height sources are in doubt while this share of their frames of the last window was flagged, or the
     #: last `neo_doubt_consecutive` frames were ...
     neo_doubt_fraction: float = F(0.8, lo=0.0, lo_open=True, hi=1.0)
     neo_doubt_window_s: float = F(0.5, lo=0.0, lo_open=True)
     neo_doubt_consecutive: int = F(5, lo=1)
-    #: ... and Neo counts again for `nearest` until this long after the doubt.
+    #: ... and Neo counts again for `nearest` ("corroborated") until this long after the doubt.
     neo_doubt_hold_s: float = F(1.0, lo=0.0)
 
 

@@ -136,6 +136,9 @@ class EstimationConfig:
     vest_width_window: int = F(450, lo=1)
     vest_width_min_samples: int = F(30, lo=1)
     vest_width_aspect_tol: float = F(0.08, lo=0.0, lo_open=True)
+    #: The vest aspect (h/w) this far below its standing baseline puts the height sources in doubt for the VIP
+    #: filter's `nearest` (neo_flight/pipeline_scene.py): 12 % clears the realistic profile's box jitter.
+    doubt_foreshortening: float = F(0.12, lo=0.0, lo_open=True, hi=1.0)
 
 
 

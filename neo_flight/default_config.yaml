@@ -83,6 +83,7 @@ estimation:
   vest_width_window: 450       # vest-width samples kept (15 s at 30 FPS)
   vest_width_min_samples: 30   # samples before the vest-width source reads
   vest_width_aspect_tol: 0.08  # vest aspect within this of its median = standing (a width sample)
+  doubt_foreshortening: 0.12   # vest aspect this far below its standing baseline: the height sources in doubt for `nearest`
 
 filter:                  # VIP distance Kalman filter (constant velocity)
   accel_psd: 0.5         # white-acceleration spectral density, m^2/s^3
@@ -100,11 +101,13 @@ filter:                  # VIP distance Kalman filter (constant velocity)
   nearest_floor_ratio: 0.5     # readings below this share of the filtered distance are not credible for `nearest`
   unreliable_variance_scale: 4.0  # variance multiplier for measurements flagged unreliable (bend/sit/truncation)
   depth_age_sigma_mps: 1.0     # Neo on a depth map `age` s old: variance + (this * age)^2
-  nearest_neo: corroborated    # Neo counts for `nearest` only while the height sources are in doubt; always: it always counts
+  nearest_neo: unwitnessed     # Neo counts for `nearest` only where no box source kind or witness stands; corroborated: while
+                               # the height sources are in doubt; always: it always counts
+  stop_witness: true           # heights in doubt: `nearest` also counts the VIP stopped where the doubt began
   neo_doubt_fraction: 0.8      # height sources in doubt while this share of their frames of the last window was flagged,
   neo_doubt_window_s: 0.5
   neo_doubt_consecutive: 5     # or this many frames in a row (a bend's onset)
-  neo_doubt_hold_s: 1.0        # s Neo keeps counting after the doubt
+  neo_doubt_hold_s: 1.0        # s Neo keeps counting after the doubt (corroborated)
 
 vehicle:                 # the airframe's velocity response, for the stopping envelope (controllers/envelope.py)
   velocity_tau_s: 0.83   # s to 63 % of a velocity step (real ArduCopter SITL, speedup 1: 0.83 s)

@@ -26,14 +26,14 @@ import numpy as np
 
 from neo_flight.config import FlightConfig
 from neo_flight.errors import InvalidInputError, NeoFlightError
-from neo_flight.estimation.ground_contact import ground_contact_estimates
+from neo_flight.estimation.ground_contact import feet_references, ground_contact_estimates
 from neo_flight.geometry import camera_intrinsics
 from neo_flight.perception.depth_rate import DepthSchedule
 from neo_flight.perception.resize_cache import frame_scope
 from neo_flight.perception.vest import VEST_CLASS
 from neo_flight.pipeline_identity import PERSON_CLASSES, TRACK_TIMEOUT_S, VipIdentity, VipTrack
 from neo_flight.pipeline_regions import VIP_MASK_MARGIN, _grown, unoccluded_part  # noqa: F401 (re-exported)
-from neo_flight.pipeline_reliability import is_blurred, reference_reliability
+from neo_flight.pipeline_reliability import is_blurred, reference_check
 from neo_flight.pipeline_scene import SceneEstimators, load_calibration, object_estimate
 from neo_flight.pipeline_worker import PerceptionWorker
 from neo_flight.types import (
@@ -201,30 +201,35 @@ class Perception(PerceptionWorker):
         reliable, blurred, recalibrated = True, False, False
         if vest is not None:
             shape_det = person or vest
-            reliable, why = reference_reliability(vest.box, person.box if person else None, W, H,
-                                                  self.identity.track, self.config.estimation.reference_jump)
-            if why:
-                log.debug("reference unreliable: %s", why)
+            check = reference_check(vest.box, person.box if person else None, W, H,
+                                    self.identity.track, self.config.estimation.reference_jump)
+            reliable = check.reliable
+            if check.why:
+                log.debug("reference unreliable: %s", check.why)
             if not who.ambiguous:  # an unconfirmed candidate must not become the VIP's track
                 self.identity.update_track(frame.t, vest.box, person.box if person else None, reliable, W, H)
             blurred = is_blurred(frame, shape_det.box, self.config.estimation.blur_threshold)
             vip_det = dataclasses.replace(shape_det, is_vip=True, track_id=0)
             vest_det = dataclasses.replace(vest, is_vip=True, track_id=0)
             got = self.estimators.vip(frame, vest_det, vip_det, depth, depth_age, intr, reliable=reliable,
-                                      blurred=blurred, rejected=rejected)
+                                      blurred=blurred, rejected=rejected, may_read_far=check.may_read_far)
             vip_estimates, measurements, recalibrated = got.estimates, got.measurements, got.recalibrated
         others = others + [d for i, d in enumerate(persons) if i not in who.withheld]
         obstacles = self.estimators.obstacles(others, vip_det.box if vip_det is not None else None, depth,
                                               depth_age, intr, rejected)
         # issue 14: each obstacle's ground contact against the VIP's feet, a third estimator for the fusion
-        # (not while the VIP bends or sits: the vest-based distance it scales from is then unreliable)
+        # (while the VIP bends or sits, scaled from the vest width, not the height sources that then read far;
+        # the doubt `nearest` uses, pipeline_scene: after the reference check rebased on a sit it passes again)
+        heights_far = any(bool(m.may_read_far) for m in measurements)  # one flag per frame (pipeline_scene)
+        feet = feet_references(vip_estimates, heights_may_read_far=heights_far) if vest is not None else ()
         obstacles += ground_contact_estimates(obstacles, person.box if vest is not None and person else None,
-                                              vip_estimates if reliable else (), intr, self.config.camera.pitch_rad,
+                                              feet, intr, self.config.camera.pitch_rad,
                                               make=lambda d, m, z: object_estimate(d, m, z, intr))
         neo = self.estimators.neo
         return SceneEstimate(
             t=frame.t, frame_index=frame.index, vip=vip_det, vip_measurements=tuple(measurements),
             vip_estimates=tuple(vip_estimates), obstacles=tuple(obstacles), identity_ambiguous=who.ambiguous,
-            identity_reason=who.reason, blurred=blurred, reference_reliable=reliable, recalibrated=recalibrated,
+            identity_reason=who.reason, blurred=blurred, reference_reliable=reliable,
+            heights_may_read_far=heights_far if vest is not None else None, recalibrated=recalibrated,
             neo_coefficients=(neo.m, neo.s) if neo is not None else None,
         )

@@ -3,9 +3,16 @@
 Regression and Geometric read the vest box's size, so a bending, sitting or truncated VIP makes them
 wrong; a blurred crop makes every box unsteady. Both checks only flag: the estimators still run and
 the VIP filter decides what a flagged measurement is worth.
+
+Which way a flag errs matters to the 2 m rule: a box that got shorter or was cut (a bend, a sit, the frame
+edge) makes the height sources read *far*, and puts them in doubt for the filter's `nearest`
+(controllers/kalman.py); a box that only got narrower against the baseline (h/w up: a VIP turned sideways,
+or standing up again from a posture the baseline had learned) leaves the vest's height, and so the height
+sources, right or reading far only through Regression's width term, never near.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -14,20 +21,39 @@ import numpy as np
 from neo_flight.pipeline_identity import VipTrack
 from neo_flight.types import Box, Frame
 
-__all__ = ["EDGE_MARGIN_PX", "is_blurred", "reference_reliability"]
+__all__ = ["EDGE_MARGIN_PX", "ReferenceCheck", "is_blurred", "reference_check", "reference_reliability"]
 
 #: A box within this many pixels of the frame edge is truncated.
 EDGE_MARGIN_PX = 2.0
 
 
+@dataclasses.dataclass(frozen=True)
+class ReferenceCheck:
+    """One frame's reference check: whether it passed, why not, and whether a failure can make the height
+    sources read far (module doc); a check failed only by narrowed boxes has `may_read_far` False."""
+
+    reliable: bool
+    why: str
+    may_read_far: bool
+
+
 def reference_reliability(vest: Box, person: Box | None, w: int, h: int, track: VipTrack | None,
                           jump: float) -> tuple[bool, str]:
-    """(reliable, why not): the vest box (the reference's input) must not touch the frame edge, and
-    neither the vest box nor the (untruncated) person box may jump by more than `jump` (a fraction) in
-    aspect or height against the VIP track."""
+    """(reliable, why not) of `reference_check`."""
+    check = reference_check(vest, person, w, h, track, jump)
+    return check.reliable, check.why
+
+
+def reference_check(vest: Box, person: Box | None, w: int, h: int, track: VipTrack | None,
+                    jump: float) -> ReferenceCheck:
+    """The vest box (the reference's input) must not touch the frame edge, and neither the vest box nor the
+    (untruncated) person box may jump by more than `jump` (a fraction) in aspect or height against the VIP
+    track."""
     reasons = []
+    far = False  # a reason that can make the height sources read far
     if vest.touches_edge(w, h, margin=EDGE_MARGIN_PX):
         reasons.append("vest box truncated at the frame edge")
+        far = True
     if track is not None:
         pairs = [("vest", vest, track.vest, track.vest_aspects)]
         if person is not None and track.person is not None and not person.touches_edge(w, h, EDGE_MARGIN_PX) \
@@ -36,11 +62,17 @@ def reference_reliability(vest: Box, person: Box | None, w: int, h: int, track: 
         for name, box, prev, aspects in pairs:
             if aspects:
                 base = float(np.median(aspects))
-                if abs(box.aspect / base - 1.0) > jump:
+                change = box.aspect / base - 1.0
+                if change < -jump:
                     reasons.append(f"{name} box aspect {box.aspect:.2f} vs {base:.2f} (bending or sitting)")
+                    far = True
+                elif change > jump:
+                    reasons.append(f"{name} box aspect {box.aspect:.2f} vs {base:.2f} (narrowed: turned, or "
+                                   "standing up)")
             if abs(box.height / prev.height - 1.0) > jump:
                 reasons.append(f"{name} box height jumped {prev.height:.0f} -> {box.height:.0f} px")
-    return not reasons, "; ".join(reasons)
+                far = True  # either way: a box that jumps is not a measurement to vouch for
+    return ReferenceCheck(not reasons, "; ".join(reasons), far)
 
 
 def is_blurred(frame: Frame, box: Box, threshold: float) -> bool:

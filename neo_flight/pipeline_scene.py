@@ -128,9 +128,11 @@ class SceneEstimators:
 
     def vip(self, frame: Frame, vest: Detection, shape: Detection, depth: DepthMap | None,
             depth_age: float | None, intr: CameraIntrinsics, *, reliable: bool, blurred: bool,
-            rejected: Counter) -> VipEstimates:
+            rejected: Counter, may_read_far: bool | None = None) -> VipEstimates:
         """Every configured method's estimate of the VIP: Regression and Geometric from the `vest` box,
-        Neo from the `shape` (person) box; an unreliable reference only trusts Neo, a blurred one none."""
+        Neo from the `shape` (person) box; an unreliable reference only trusts Neo, a blurred one none.
+        `may_read_far`: the reference check failed in a way that makes the height sources read far
+        (pipeline_reliability.ReferenceCheck; None: whenever it failed)."""
         methods = self.config.vip_methods
         estimates: list[ObjectEstimate] = []
         recalibrated = False
@@ -169,6 +171,13 @@ class SceneEstimators:
         # the vest's posture by its aspect against its running median (estimation/vest_width.py), taken
         # before this frame joins the median; without the width source the posture check is the reference's alone
         posture = self.vest_width.posture(vest.box) if VEST_WIDTH_METHOD in methods else "standing"
+        change = self.vest_width.aspect_change(vest.box) if VEST_WIDTH_METHOD in methods else 0.0
+        # The height sources' doubt for `nearest` (controllers/kalman.py): only what makes them read far, and a
+        # foreshortening beyond box jitter. The realistic profile's jitter puts 1 frame in 7 below -8 % (the
+        # width-sample tolerance) and gave `default` 5 % of its follow time in doubt; beyond 12 % none, while a
+        # bend (-37 %) or a sit (-44 %) is seen a frame or two later (issue 14 note).
+        doubt = blurred or (not reliable if may_read_far is None else may_read_far) \
+            or change < -self.config.doubt_foreshortening
         if VEST_WIDTH_METHOD in methods:
             estimates += self._vest_width(vest, (reg_d, geo_d), intr, reliable=reliable and not blurred,
                                           rejected=rejected)
@@ -181,7 +190,7 @@ class SceneEstimators:
             VipMeasurement(frame.t, e.distance, e.method, e.bearing,
                            neo_variance_m2(e.distance) if e.method == "neo" else None,
                            _trusted(e.method, reliable=reliable, blurred=blurred, posture=posture),
-                           depth_age_s=(e.depth_age_s or 0.0))
+                           depth_age_s=(e.depth_age_s or 0.0), may_read_far=doubt)
             for e in estimates)
         return VipEstimates(tuple(estimates), measurements, recalibrated)
 

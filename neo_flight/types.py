@@ -87,6 +87,9 @@ class VipMeasurement:
     reliable: bool = True
     #: Age (s) of the depth map behind a Neo reading (0 = computed on this frame).
     depth_age_s: float = 0.0
+    #: True when this frame's vest box may make the height sources read *farther* than the VIP is (a
+    #: foreshortened or cut box, a blurred crop): the filter's `nearest` then has them in doubt. None: `not reliable`.
+    may_read_far: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,9 @@ class SceneEstimate:
     timings: Mapping[str, float] = field(default_factory=dict)
     blurred: bool = False
     reference_reliable: bool = True
+    #: Whether this frame's vest box may make the height sources read far (its measurements' `may_read_far`):
+    #: what the hazard zones' VIP reference asks (safety.zone_reference). None: `not reference_reliable`.
+    heights_may_read_far: bool | None = None
     recalibrated: bool = False
     #: Current Neo coefficients (m, s), when Neo runs.
     neo_coefficients: tuple[float, float] | None = None

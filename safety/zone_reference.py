@@ -20,7 +20,7 @@ from typing import Sequence
 
 from neo_flight.types import ObjectEstimate
 
-__all__ = ["vip_reference", "VIP_HALF_DEPTH_M", "VEST_METHODS"]
+__all__ = ["vest_reference_reliable", "vip_reference", "VIP_HALF_DEPTH_M", "VEST_METHODS"]
 
 #: Half an adult's chest depth, m (ANSUR II chest depth: about 0.24-0.26 m for adults).
 VIP_HALF_DEPTH_M = 0.125
@@ -33,6 +33,17 @@ def _ground(est: ObjectEstimate) -> tuple[float, float] | None:
     if not (math.isfinite(x) and math.isfinite(z)) or z <= 0.0:
         return None
     return float(x), float(z)
+
+
+def vest_reference_reliable(heights_may_read_far: bool | None, reference_reliable: bool = True) -> bool:
+    """Whether the vest-based estimates place the VIP (`vip_reference`'s `reliable`): the reference check passed
+    and the frame's vest box may not make the height sources read far. The second catches a sit after the
+    reference check rebased on it (`pipeline_identity.REBASE_S`): the check passes the seated boxes again while
+    the vest is still foreshortened, and the heights placed a seated VIP 1.4 m too far, next to a parked car
+    then cued "imminent" (`adversarial` seed 9, realistic). A turn fails the check and keeps Neo and the width
+    (side-on, the VIP's own person box can lose its vest and pass for a bystander; placed by the heights, it was
+    cued "person ahead, very close" on `turns`). None (an older log): the reference check's verdict alone."""
+    return bool(reference_reliable) and not heights_may_read_far
 
 
 def vip_reference(estimates: ObjectEstimate | Sequence[ObjectEstimate] | None,

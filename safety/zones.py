@@ -147,7 +147,8 @@ class HazardZones:
         """Place the VIP and obstacles on the ground plane, band them, and report changes.
 
         `vip`: the scene's VIP estimates (the reference is chosen among them: safety.zone_reference),
-        or one estimate taken as it is; `vip_reliable`: the scene's `reference_reliable`."""
+        or one estimate taken as it is; `vip_reliable`: whether the vest-based estimates place the VIP
+        (`safety.zone_reference.vest_reference_reliable`)."""
         self.stats["frames"] += 1
         vip_xz = self._vip_position(t, vip, vip_reliable)
         self._reference_reliable = bool(vip_reliable)

@@ -23,6 +23,7 @@ from neo_flight.config import FlightConfig
 from neo_flight.estimation.fusion import fuse_per_detection
 from neo_flight.types import Box, Detection, ObjectEstimate
 from safety.cues import CuePolicy
+from safety.zone_reference import vest_reference_reliable
 from safety.zones import HazardZones
 from sim_sitl.strict_cues import strict_cue_metrics
 
@@ -76,7 +77,8 @@ def replay_cues(records: Iterable[Mapping[str, Any]], config: FlightConfig | Non
         if "estimates" in r:
             obstacles = fuse_per_detection(estimates_of(r["estimates"]["obstacles"]), zc.method)
             update = zones.update(t, estimates_of(r["estimates"]["vip"]), obstacles,
-                                  vip_reliable=bool(r.get("reference_reliable", True)))
+                                  vip_reliable=vest_reference_reliable(r.get("heights_may_read_far"),
+                                                                       r.get("reference_reliable", True)))
             policy.on_zones(t, update)
             hazards = update.hazards
         else:

@@ -7,8 +7,11 @@ hazard cue names a real object (persistent ghosts are stopped by track-level con
 """
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
+from neo_flight.config import FlightConfig
 from neo_flight.recorder import read_log
 from sim_sitl.cue_replay import replay_cues
 from sim_sitl.realistic.acceptance import SCENARIOS, misses, run_one, summarize
@@ -49,6 +52,30 @@ def test_bend_onset_keeps_2m_on_the_true_distance():
     rep = check_rule(runner.records, 2.0)
     assert rep.true_min_m >= 2.0 and m["follow"]["min_vip_distance_m"] >= 2.0, rep.true_min_m
     assert not rep.violations, rep.violations[:5]
+
+
+def _bend_flight(seed: int, config=None):
+    runner = SimRunner(RunOptions(scenario="adversarial", seed=seed, duration=14.0, errors="realistic",
+                                  plots=False, config=config))
+    m = runner.run()
+    return m, check_rule(runner.records, 2.0)
+
+
+@pytest.mark.parametrize("seed", [10, 26])
+def test_bend_onsets_every_source_reads_far_keep_2m_with_the_stop_witness(seed):
+    """`adversarial` seeds 10 and 26 (realistic; outside the acceptance seeds 0-9): the VIP stops to bend while
+    the drone flies at 1.2 m/s, and all four sources, Neo too, read 0.3-0.6 m far. The true distance fell to
+    1.96-1.99 m until `nearest` counted the stopped-VIP witness (controllers/kalman.py)."""
+    m, rep = _bend_flight(seed)
+    assert rep.true_min_m >= 2.0 and m["follow"]["min_vip_distance_m"] >= 2.0, rep.true_min_m
+    assert not rep.violations, rep.violations[:5]
+
+
+def test_without_the_stop_witness_a_bend_onset_breaks_the_rule():
+    """The same onsets without the witness (Neo counting in doubt instead): the test above can fail."""
+    cfg = FlightConfig()
+    cfg = dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, stop_witness=False))
+    assert min(_bend_flight(seed, cfg)[1].true_min_m for seed in (10, 26)) < 2.0
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@ import pytest
 
 from neo_flight.estimation.fusion import fuse_estimate
 from neo_flight.estimation.ground_contact import (
-    GROUND_SIGMA_LOG, VEHICLE_OVERHANG_M, ground_contact_distance, ground_contact_estimates, vip_feet_distance)
+    GROUND_SIGMA_LOG, VEHICLE_OVERHANG_M, feet_references, ground_contact_distance, ground_contact_estimates,
+    vip_feet_distance)
 from neo_flight.types import Box, CameraIntrinsics, Detection, ObjectEstimate
 
 INTR = CameraIntrinsics(960, 720, 683.0, 683.0, 480.0, 360.0)
@@ -56,6 +57,18 @@ def test_a_vehicle_is_placed_at_its_bumper_not_its_tyres():
 def _est(det, method, z, truncated=False):
     u = det.box.center[0]
     return ObjectEstimate(det, method, z, 0.0, (z * (u - INTR.cx) / INTR.fx, 0.0, z), truncated=truncated)
+
+
+def test_a_bending_or_seated_vip_is_scaled_from_the_vest_width_a_turned_one_from_the_heights():
+    vip_det = Detection(box_on_ground(4.0), "person", 0.9, is_vip=True)
+    bent = [_est(vip_det, "regression", 5.2), _est(vip_det, "geometric", 5.6), _est(vip_det, "vest_width", 4.05),
+            _est(vip_det, "neo", 3.1)]
+    standing = feet_references(bent, heights_may_read_far=False)  # standing, or turned (the width reads far)
+    assert [e.method for e in standing] == ["regression", "geometric"]
+    seated = feet_references(bent, heights_may_read_far=True)
+    assert [e.method for e in seated] == ["vest_width"]
+    assert vip_feet_distance(seated) == pytest.approx(4.05)
+    assert feet_references([bent[0], bent[1], bent[3]], heights_may_read_far=True) == ()
 
 
 def test_vip_reference_is_the_vest_pair_and_needs_a_person_box():

@@ -29,6 +29,7 @@ from neo_flight.types import (
 )
 from safety.cues import CuePolicy
 from safety.supervisor import Supervisor
+from safety.zone_reference import vest_reference_reliable
 from safety.zones import HazardZones
 
 __all__ = ["FollowMission", "StepResult", "MissionSummary"]
@@ -254,8 +255,8 @@ class FollowMission:
         obstacles = fuse_per_detection(scene.obstacles, method)  # Neo/Geometric/ground fusion (issue 14)
         try:
             # the zones pick the VIP reference among all the VIP's estimates (safety.zone_reference)
-            update = self.zones.update(t, scene.vip_estimates, obstacles,
-                                       vip_reliable=bool(getattr(scene, "reference_reliable", True)))
+            update = self.zones.update(t, scene.vip_estimates, obstacles, vip_reliable=vest_reference_reliable(
+                getattr(scene, "heights_may_read_far", None), getattr(scene, "reference_reliable", True)))
         except Exception as exc:
             errs.append(self._count("zones", exc))
             return [], None
@@ -405,6 +406,7 @@ class FollowMission:
             rec["recalibrated"] = scene.recalibrated
             rec["neo_coefficients"] = scene.neo_coefficients
             rec["reference_reliable"] = scene.reference_reliable
+            rec["heights_may_read_far"] = getattr(scene, "heights_may_read_far", None)
         if self.truth_hook is not None and frame is not None:
             rec["truth"] = self.truth_hook(frame)
         if self.frame_saver is not None and frame is not None and frame.image is not None:

@@ -17,6 +17,12 @@ into, and the nearest surface the other estimators read) by its overhang: passen
 rear overhangs are typically 0.8-1.0 m, so `VEHICLE_OVERHANG_M` (the low end) is taken off a
 vehicle's ground-contact distance (seen end-on; side-on this reads near, the side a warning errs on).
 
+While the VIP bends or sits (the reference check's foreshortening), the ratio scales from the vest-width
+source instead of the height-based ones: the feet stay on the ground, and the width is right where the heights
+read far (`feet_references`). Without it no obstacle had a ground contact through a sit, and a parked car
+6.4 m from a seated VIP, read 50 % short by Neo against Geometric's 11 m, was cued "imminent, one metre"
+(`adversarial` seed 28, realistic); over seeds 0-29, wrong cues 16 -> 11, caution episodes cued 58 -> 60 of 60.
+
 Not used when either bottom row touches the frame edge (cut off: not the ground contact), when a
 row lies near the horizon (the tangent goes to zero and the range blows up), or when the VIP has
 no person box (the vest's bottom is not the feet).
@@ -28,7 +34,7 @@ from typing import Sequence
 
 from neo_flight.types import Box, CameraIntrinsics, Detection, ObjectEstimate
 
-__all__ = ["ground_contact_distance", "ground_contact_estimates", "vip_feet_distance", "GROUND_SIGMA_LOG",
+__all__ = ["feet_references", "ground_contact_distance", "ground_contact_estimates", "vip_feet_distance", "GROUND_SIGMA_LOG",
            "MIN_DEPRESSION_RAD", "VEHICLE_OVERHANG_M", "VEHICLE_CLASSES"]
 
 #: Log-distance error of the ratio estimate: a few pixels of box-bottom jitter on each of the two
@@ -42,11 +48,23 @@ VEHICLE_OVERHANG_M = 0.8
 #: Detector classes that are vehicles (tyres set back from the body).
 VEHICLE_CLASSES = ("car", "truck", "bus")
 #: VIP estimators whose distances come from the vest (known size): the reference for the ratio.
-_VEST_METHODS = ("regression", "geometric")
+_VEST_METHODS = ("regression", "geometric", "vest_width")
+#: The height-based ones: a bend or a sit makes them read far; the vest's width does not (estimation/vest_width.py).
+_HEIGHT_METHODS = ("regression", "geometric")
 
 
 def _depression(row: float, intr: CameraIntrinsics, pitch_rad: float) -> float:
     return pitch_rad + math.atan((row - intr.cy) / intr.fy)
+
+
+def feet_references(vip_estimates: Sequence[ObjectEstimate], *,
+                    heights_may_read_far: bool) -> tuple[ObjectEstimate, ...]:
+    """The VIP estimates the ratio scales from: the height-based ones (Regression, Geometric), unless the frame's
+    vest box may make them read far (a bend, a sit, a cut box), then the vest width's, which such a posture does
+    not fool (a turn, which fools the width, leaves the heights in use)."""
+    if not heights_may_read_far:
+        return tuple(e for e in vip_estimates if e.method in _HEIGHT_METHODS)
+    return tuple(e for e in vip_estimates if e.method not in _HEIGHT_METHODS and e.method in _VEST_METHODS)
 
 
 def vip_feet_distance(vip_estimates: Sequence[ObjectEstimate]) -> float | None:
