@@ -99,13 +99,15 @@ def test_realistic_grid_keeps_the_safety_rules(grid_rows, scenario):
 
 
 #: Issue 14 (open): the scenarios that still miss a target under the realistic profile (README table, 2026-12-24).
-#: Strict xfails, so the day one meets them this test says so; `obstacles` meets every target and is asserted.
+#: Strict xfails, so the day one meets them this test says so; `obstacles` and (fifth session) `second_vest`
+#: meet every target and are asserted.
+_MEETS = ("obstacles", "second_vest")
 _MISSING = pytest.mark.xfail(strict=True, reason="issue 14 is open: under the realistic profile the stack misses the "
                                                  "band (and on adversarial strict precision) here (README table)")
 
 
 @pytest.mark.long
-@pytest.mark.parametrize("scenario", [s if s == "obstacles" else pytest.param(s, marks=_MISSING) for s in SCENARIOS])
+@pytest.mark.parametrize("scenario", [s if s in _MEETS else pytest.param(s, marks=_MISSING) for s in SCENARIOS])
 def test_realistic_acceptance_grid(grid_rows, scenario):
     summary = summarize(_rows(grid_rows, scenario))[0]
     assert not misses(summary), misses(summary)
