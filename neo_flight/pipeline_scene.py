@@ -168,11 +168,11 @@ class SceneEstimators:
             except (EstimationError, InvalidInputError) as exc:
                 rejected["geometric_error"] += 1
                 log.debug("geometric: %s", exc)
-        # the vest's posture by its aspect against its running median (estimation/vest_width.py), taken
-        # before this frame joins the median; without the width source the posture check is the reference's alone
+        # the vest's posture by its aspect against its standing baseline (estimation/vest_width.py), taken
+        # before this frame joins it; without the width source the posture check is the reference's alone
         posture = self.vest_width.posture(vest.box) if VEST_WIDTH_METHOD in methods else "standing"
         change = self.vest_width.aspect_change(vest.box) if VEST_WIDTH_METHOD in methods else 0.0
-        # The height sources' doubt for `nearest` (controllers/kalman.py): only what makes them read far, and a
+        # The height sources' doubt for `nearest` (controllers/height_doubt.py): only what makes them read far, and a
         # foreshortening beyond box jitter. The realistic profile's jitter puts 1 frame in 7 below -8 % (the
         # width-sample tolerance) and gave `default` 5 % of its follow time in doubt; beyond 12 % none, while a
         # bend (-37 %) or a sit (-44 %) is seen a frame or two later (issue 14 note).
