@@ -170,8 +170,8 @@ class SceneEstimators:
                 log.debug("geometric: %s", exc)
         # the vest's posture by its aspect against its standing baseline (estimation/vest_width.py), taken
         # before this frame joins it; without the width source the posture check is the reference's alone
-        posture = self.vest_width.posture(vest.box) if VEST_WIDTH_METHOD in methods else "standing"
         change = self.vest_width.aspect_change(vest.box) if VEST_WIDTH_METHOD in methods else 0.0
+        posture = self.vest_width.posture_of(change) if VEST_WIDTH_METHOD in methods else "standing"
         # The height sources' doubt for `nearest` (controllers/height_doubt.py): only what makes them read far, and a
         # foreshortening beyond box jitter. The realistic profile's jitter puts 1 frame in 7 below -8 % (the
         # width-sample tolerance) and gave `default` 5 % of its follow time in doubt; beyond 12 % none, while a

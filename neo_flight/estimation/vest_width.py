@@ -104,7 +104,10 @@ class VestWidthEstimator:
     def posture(self, box: Box) -> str:
         """"standing", "foreshortened" (shorter than it stands: the height sources read far) or
         "narrowed" (narrower: turned, this source reads far), from `aspect_change`."""
-        change = self.aspect_change(box)
+        return self.posture_of(self.aspect_change(box))
+
+    def posture_of(self, change: float) -> str:
+        """`posture` from an `aspect_change` already taken."""
         if change < -self.aspect_tol:
             return "foreshortened"
         return "narrowed" if change > self.aspect_tol else "standing"
