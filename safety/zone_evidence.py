@@ -15,7 +15,12 @@ A confirmed track must also keep being *supported*: at least one of its last `SU
 observations scored `confirm_score` or had Neo and Geometric agree. A persistent false positive
 (a low-score box that stays at one place in the image, nothing of its size behind it) otherwise
 inherits a real object's confirmed track when that object passes through its box, and keeps it
-raised long after the object has gone.
+raised long after the object has gone. An unsupported track is held at level 0 (cleared, never
+raised again) until a supported observation comes.
+
+A raise or an escalation needs support among the observations that vote for it (`supported_within`
+the last `enter_k`): a ghost that inherits a confirmed track is not supported, so it cannot take the
+track from caution to imminent in the ~0.7 s before the track's support runs out.
 
 Detectors confuse bicycle with motorcycle and car with truck from frame to frame; a track keeps its
 identity across such a family (`class_family`) and reports its majority class.
@@ -98,6 +103,11 @@ class TrackEvidence:
     def supported(self) -> bool:
         """Confirmed, and supported by a confident or agreeing observation lately (module doc)."""
         return self.confirmed and any(self.recent)
+
+    def supported_within(self, n: int) -> bool:
+        """Whether one of the last `n` observations was confident or had its estimators agree."""
+        recent = self.recent
+        return any(recent[i] for i in range(max(0, len(recent) - int(n)), len(recent)))
 
     @property
     def class_name(self) -> str:

@@ -279,8 +279,10 @@ class HazardZones:
         return raw
 
     def _step_level(self, tr: _Track, raw: int, t: float, out: list[Transition]) -> None:
-        if tr.level > 0 and not tr.supported:
-            raw = 0  # kept alive only by unsupported detections (a ghost in its box): let it clear
+        if tr.confirmed and not tr.supported:
+            # kept alive only by unsupported detections (a ghost in its box): let it clear, and never raise it
+            # again on them (a cleared track re-raised by the same ghost cued "car, half a metre")
+            raw = 0
         tr.hist.append(raw)
         tr.caution_run = tr.caution_run + 1 if raw >= 1 else 0
         hist = tr.hist
@@ -296,6 +298,8 @@ class HazardZones:
             up = 0
         if up > old and not tr.confirmed:
             up = old  # not (yet) confirmed as a real object: never raised (safety.zone_evidence)
+        if up > old and tr.evidence is not None and not tr.evidence.supported_within(self._k):
+            up = old  # the frames voting for it are a ghost's that inherited the track (safety.zone_evidence)
         if up > old:
             tr.level, tr.below = up, 0
             kind = "raised" if old == 0 else "escalated"

@@ -189,3 +189,61 @@ def test_a_ghost_that_inherits_a_real_track_lets_it_clear():
             cleared_after = i + 1
             break
     assert cleared_after is not None and cleared_after <= SUPPORT_FRAMES + ZonesConfig().clear_frames + 1
+
+
+def test_a_cleared_ghost_track_is_not_raised_again_by_the_same_ghost():
+    """The ghost stays on after the track cleared: it must not raise the track again (a cleared car track re-raised
+    by a ghost 1 m from the VIP cued "car ahead, half a metre", `adversarial` seed 5, realistic)."""
+    from safety.zone_evidence import SUPPORT_FRAMES
+    from safety.zone_reference import VIP_HALF_DEPTH_M
+
+    zones = HazardZones(ZonesConfig())
+    vip = _e("regression", 3.0 - VIP_HALF_DEPTH_M, det=Detection(Box(450, 100, 510, 300), "person", 0.9, is_vip=True))
+    box = Box(700, 580, 820, 690)
+    t = 0.0
+    for _ in range(10):
+        zones.update(t, vip, [_e("fused", 4.0, det=Detection(box, "bicycle", 0.9), consistent=True)])
+        t += 1 / 30
+    kinds = []
+    for _ in range(SUPPORT_FRAMES + 90):  # 3 s of the ghost after its support ran out
+        upd = zones.update(t, vip, [_e("fused", 4.0, det=Detection(box, "motorcycle", 0.3), consistent=False)])
+        kinds += [tr.kind for tr in upd.transitions]
+        t += 1 / 30
+    assert kinds.count("cleared") == 1 and "raised" not in kinds
+    assert not upd.hazards
+    # a supported observation of a real object in that box raises it again at once
+    for _ in range(3):
+        upd = zones.update(t, vip, [_e("fused", 4.0, det=Detection(box, "bicycle", 0.9), consistent=True)])
+        t += 1 / 30
+    assert [h.level for h in upd.hazards] == ["imminent"]
+
+
+def test_a_ghost_that_inherits_a_caution_track_does_not_escalate_it():
+    """A real car 2 m ahead of the VIP (caution) leaves the frame; a low-score ghost 1.2 m ahead of the VIP, within
+    the match radius of the car's ground position, takes its track over. The frames that vote for imminent are the
+    ghost's (`adversarial` seed 5, realistic: "car ahead left, one metre"): no escalation."""
+    from safety.zone_reference import VIP_HALF_DEPTH_M
+
+    zones = HazardZones(ZonesConfig())
+    vip = _e("regression", 3.0 - VIP_HALF_DEPTH_M, det=Detection(Box(450, 100, 510, 300), "person", 0.9, is_vip=True))
+    ghost_box = Box(360, 500, 447, 567)
+    t = 0.0
+    for _ in range(15):
+        upd = zones.update(t, vip, [_e("fused", 5.0, det=Detection(Box(0, 380, 300, 600), "car", 0.9),
+                                       consistent=True)])
+        t += 1 / 30
+    assert [h.level for h in upd.hazards] == ["caution"]
+    car_id = upd.hazards[0].id
+    levels, ids = set(), set()
+    for _ in range(30):
+        upd = zones.update(t, vip, [_e("fused", 4.2, det=Detection(ghost_box, "car", 0.25), consistent=False)])
+        levels.update(h.level for h in upd.hazards)
+        ids.update(h.id for h in upd.hazards)
+        t += 1 / 30
+    assert ids == {car_id}  # the ghost did inherit the car's track
+    assert "imminent" not in levels
+    # a real object there escalates it: confident readings, estimators agreeing
+    for _ in range(3):
+        upd = zones.update(t, vip, [_e("fused", 4.2, det=Detection(ghost_box, "car", 0.9), consistent=True)])
+        t += 1 / 30
+    assert [h.level for h in upd.hazards] == ["imminent"]
