@@ -25,7 +25,7 @@ from typing import Iterable, Mapping
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from controllers.height_doubt import HEIGHT_SOURCES, HeightDoubt
+from controllers.height_doubt import HEIGHT_SOURCES, HeightDoubt, may_read_far
 from controllers.own_motion import OwnMotion
 from neo_flight.config import FilterConfig, checked_section
 from neo_flight.errors import InvalidInputError
@@ -291,7 +291,11 @@ class VipFilter:
         """Apply every source of one frame (time t), set the VIP bearing, return the track at t.
 
         Measurements flagged `reliable=False` (bent, seated, truncated box) are fused with their
-        variance scaled by `unreliable_variance_scale`; they still count for `nearest`. A reading
+        variance scaled by `unreliable_variance_scale`; they still count for `nearest`. While the heights
+        are in doubt (controllers/height_doubt.py) and the frame has another source (the width, Neo), a
+        height reading that may read far has its variance scaled by `doubt_variance_scale` too: through a
+        bend they read 0.5-2 m far for seconds and pulled the state with them, and at the stand-up the
+        state's rate turned negative while the VIP walked off (`adversarial` seed 5, realistic). A reading
         on a depth map `depth_age_s` old gets variance + (depth_age_sigma_mps * age)^2.
         """
         bearings = []
@@ -299,11 +303,16 @@ class VipFilter:
         state = (self._t, float(self._kf.x[0, 0]), float(self._kf.x[1, 0])) \
             if self._initialised and self._t is not None else None
         self._doubt.note(t, measurements, is_vip, state)
+        # heights in doubt beside another source: their flagged readings hardly move the state (docstring)
+        doubting = self._doubt.in_doubt(t) and any(m.source not in HEIGHT_SOURCES for m in measurements)
         for m in measurements:
             var = m.variance
             if not m.reliable:
                 base = var if var is not None else self._variances.get(m.source, 1.0)
                 var = base * self.config.unreliable_variance_scale
+            if doubting and m.source in HEIGHT_SOURCES and may_read_far(m):
+                base = var if var is not None else self._variances.get(m.source, 1.0)
+                var = base * self.config.doubt_variance_scale
             age = getattr(m, "depth_age_s", 0.0) or 0.0
             if age > 0.0 and math.isfinite(age):
                 # a reading on a stale depth map: the VIP may have moved since that map's frame

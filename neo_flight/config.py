@@ -78,6 +78,9 @@ class FilterConfig:
     nearest_floor_ratio: float = F(0.5, lo=0.0, hi=1.0)
     #: Variance multiplier for measurements flagged unreliable (bent/seated/truncated box).
     unreliable_variance_scale: float = F(4.0, lo=1.0)
+    #: ... and, on top, for a height reading that may read far while the heights are in doubt and the frame has
+    #: another source (controllers/kalman.py, `update_measurements`).
+    doubt_variance_scale: float = F(100.0, lo=1.0)
     #: Speed (m/s, 1 sigma) the VIP may have moved at since a stale depth map: a Neo reading on a
     #: map `age` s old gets variance + (depth_age_sigma_mps * age)^2.
     depth_age_sigma_mps: float = F(1.0, lo=0.0)

@@ -137,8 +137,9 @@ class EstimationConfig:
     vest_width_min_samples: int = F(30, lo=1)
     vest_width_aspect_tol: float = F(0.08, lo=0.0, lo_open=True)
     #: The vest aspect (h/w) this far below its standing baseline puts the height sources in doubt for the VIP
-    #: filter's `nearest` (neo_flight/pipeline_scene.py): 12 % clears the realistic profile's box jitter.
-    doubt_foreshortening: float = F(0.12, lo=0.0, lo_open=True, hi=1.0)
+    #: filter's `nearest` (neo_flight/pipeline_scene.py): 15 % clears the realistic profile's box jitter, whose
+    #: aspect change has a sigma of 0.087 while walking and a lag-one autocorrelation of 0.55 (issue 14 note).
+    doubt_foreshortening: float = F(0.15, lo=0.0, lo_open=True, hi=1.0)
 
 
 

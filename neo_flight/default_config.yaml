@@ -83,7 +83,7 @@ estimation:
   vest_width_window: 450       # vest-width samples kept (15 s at 30 FPS)
   vest_width_min_samples: 30   # samples before the vest-width source reads
   vest_width_aspect_tol: 0.08  # vest aspect within this of its median = standing (a width sample)
-  doubt_foreshortening: 0.12   # vest aspect this far below its standing baseline: the height sources in doubt for `nearest`
+  doubt_foreshortening: 0.15   # vest aspect this far below its standing baseline: the height sources in doubt for `nearest`
 
 filter:                  # VIP distance Kalman filter (constant velocity)
   accel_psd: 0.5         # white-acceleration spectral density, m^2/s^3
@@ -100,6 +100,7 @@ filter:                  # VIP distance Kalman filter (constant velocity)
   initial_rate_variance: 1.0
   nearest_floor_ratio: 0.5     # readings below this share of the filtered distance are not credible for `nearest`
   unreliable_variance_scale: 4.0  # variance multiplier for measurements flagged unreliable (bend/sit/truncation)
+  doubt_variance_scale: 100.0  # and for a height reading that may read far while the heights are in doubt beside the width or Neo
   depth_age_sigma_mps: 1.0     # Neo on a depth map `age` s old: variance + (this * age)^2
   nearest_neo: unwitnessed     # Neo counts for `nearest` only where no box source kind or witness stands; corroborated: while
                                # the height sources are in doubt; always: it always counts

@@ -174,8 +174,10 @@ class SceneEstimators:
         posture = self.vest_width.posture_of(change) if VEST_WIDTH_METHOD in methods else "standing"
         # The height sources' doubt for `nearest` (controllers/height_doubt.py): only what makes them read far, and a
         # foreshortening beyond box jitter. The realistic profile's jitter puts 1 frame in 7 below -8 % (the
-        # width-sample tolerance) and gave `default` 5 % of its follow time in doubt; beyond 12 % none, while a
-        # bend (-37 %) or a sit (-44 %) is seen a frame or two later (issue 14 note).
+        # width-sample tolerance) and 1 in 16 below -12 %: its runs of five frames anchored a stopped-VIP witness on
+        # a walking VIP 11 times in 30 flights (`default`, `turns`, `adversarial` seeds 0-9), and each stopped the
+        # drone for about a second. Below -15 % once, while a bend (-37 %) or a sit (-44 %) is seen as early at the
+        # median and 0.03 s later at worst (issue 14 note).
         doubt = blurred or (not reliable if may_read_far is None else may_read_far) \
             or change < -self.config.doubt_foreshortening
         if VEST_WIDTH_METHOD in methods:

@@ -72,9 +72,13 @@ def test_bend_onsets_every_source_reads_far_keep_2m_with_the_stop_witness(seed):
 
 
 def test_without_the_stop_witness_a_bend_onset_breaks_the_rule():
-    """The same onsets without the witness (Neo counting in doubt instead): the test above can fail."""
+    """The same onsets without the witness (Neo counting in doubt instead) and with the heights' far readings in
+    doubt fused at the unreliable scale alone (`filter.doubt_variance_scale` 1): the test above can fail. Each
+    protection alone kept these two onsets on 2026-12-24 (sixth session): the witness at 2.38 / 2.47 m, the
+    doubt's fusion rule at 2.28 / 2.16 m; without both they came within 2.00 / 1.99 m."""
     cfg = FlightConfig()
-    cfg = dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, stop_witness=False))
+    cfg = dataclasses.replace(cfg, filter=dataclasses.replace(cfg.filter, stop_witness=False,
+                                                              doubt_variance_scale=1.0))
     assert min(_bend_flight(seed, cfg)[1].true_min_m for seed in (10, 26)) < 2.0
 
 
