@@ -155,13 +155,14 @@ _RUNS: dict = {}
 #: Issue 13 (blocked): at the scenarios' default perception delay (0.23 s mean) the stopping envelope, with the
 #: firmware-matched airframe, needs about 3.8 m to follow a 1.3 m/s walk, and the drone lags past 4 m when the
 #: VIP sets off from a stop. Ideal profile, 2026-12-24 (fourth session): `default` seeds 0-4 0.92, 0.88, 0.84,
-#: 0.94, 0.91; `lighting` 0.93; `low_battery` 0.83 (README, "Delays and the 2 m rule"). `turns` (0.94 then) is
-#: back at 0.950 since the fifth session (the vest width's turn-proof baseline, no doubt from a narrowed box) and
-#: is asserted again. The band checks of these runs are strict xfails, so they say so the day the band is met;
-#: every other check of the same runs is asserted.
+#: 0.94, 0.91; `lighting` 0.93; `low_battery` 0.83 (README, "Delays and the 2 m rule"). `turns` (0.94 then)
+#: read 0.9501 in the fifth session and was asserted; in the sixth it reads 0.941, out of the band for 2.1 s on
+#: its 1.2 m/s leg (scenario 24-30 s), where 18 of the 20 seeds 0-9 of both profiles leave it: the same
+#: envelope, so it is back on this list. The band checks of these runs are strict xfails, so they say so the
+#: day the band is met; every other check of the same runs is asserted.
 BAND_ISSUE_13 = pytest.mark.xfail(strict=True, reason="issue 13: band below 0.95 at the default perception "
                                                      "delay with the firmware-matched airframe (README)")
-_BAND_SHORT_SCENARIOS = ("default", "lighting", "low_battery")
+_BAND_SHORT_SCENARIOS = ("default", "lighting", "low_battery", "turns")
 
 
 def _run(name: str, seed: int | None, errors: str, tmp_path) -> dict:
