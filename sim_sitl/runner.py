@@ -380,6 +380,7 @@ class SimRunner(TruthRecorder):
         i = 0
         stop_asked, stop_at = False, 0.0
         landed_since: float | None = None
+        disarm_heard = False
         while True:
             try:
                 done = self._tick(i, t0, fps, video)
@@ -395,7 +396,12 @@ class SimRunner(TruthRecorder):
             if done:
                 landed_since = landed_since if landed_since is not None else now
                 if now - landed_since > 1.0 and not self._armed():
-                    break
+                    if disarm_heard or self.vehicle is not None:
+                        break
+                    # An external vehicle's link hears the disarm between a frame's record and this check: one more
+                    # frame, so the log's last record (the run's outcome, sim_sitl/metrics.py) shows it. Real
+                    # ArduCopter, `low_battery`: the outcome read `landed` with the vehicle disarmed at exit.
+                    disarm_heard = True
             if not stop_asked and ((self._t_script is not None and ts >= self.duration)
                                    or (self._t_script is None and now - t0 > ACQUIRE_GIVE_UP_S)):
                 mission.request_stop("scenario complete" if self._t_script is not None else "VIP never acquired")
