@@ -151,6 +151,6 @@ def test_replay_cli_serves_the_log_with_stop_disabled(flown):
         page = _get(base + "/")[1].decode()
         assert 'id="slider"' in page
         proc.interrupt()
-        assert proc.proc.wait(20) == 0, proc.output
+        assert proc.wait_or_dump(20) == 0, proc.output
     finally:
         proc.close()
