@@ -14,7 +14,13 @@ import numpy as np
 from neo_flight.errors import InvalidInputError
 from neo_flight.finite import finite_number
 
-__all__ = ["Box", "CameraIntrinsics", "Frame", "Detection", "DepthMap"]
+__all__ = ["Box", "CameraIntrinsics", "Frame", "Detection", "DepthMap", "SIDE_CUT_FRAC"]
+
+
+#: A detector's box edges move by about this share of the object's width from frame to frame: YOLOX-nano's
+#: edge error on the shared KITTI frames has a sigma of 8.4 % of the width (23 objects matched at IoU >= 0.5,
+#: `python -m sim_sitl.realistic.fit_yolox`). A box cut by the frame's side keeps an edge within it of the side.
+SIDE_CUT_FRAC = 0.08
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,12 @@ class Box:
             or self.x2 >= width - margin
             or self.y2 >= height - margin
         )
+
+    def reaches_side(self, width: float, frac: float = SIDE_CUT_FRAC) -> bool:
+        """True when the box reaches the frame's left or right side within its edge noise (`frac` of its width,
+        plus 2 px): the object goes on beyond the frame there."""
+        margin = 2.0 + frac * max(0.0, self.x2 - self.x1)
+        return self.x1 <= margin or self.x2 >= width - margin
 
     def as_tuple(self) -> tuple[float, float, float, float]:
         return (self.x1, self.y1, self.x2, self.y2)

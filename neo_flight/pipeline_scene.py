@@ -48,7 +48,8 @@ def object_estimate(det: Detection, method: str, distance: float, intr: CameraIn
     pos = (z * (u - intr.cx) / intr.fx, z * (v - intr.cy) / intr.fy, z)
     span = (z * (det.box.x1 - intr.cx) / intr.fx, z * (det.box.x2 - intr.cx) / intr.fx)  # issue 14: extent
     return ObjectEstimate(det, method, z, intr.bearing(u), pos, extrapolated, score, depth_age_s=depth_age_s,
-                          span_x=span, truncated=det.box.touches_edge(intr.width, intr.height, margin=2.0))
+                          span_x=span, truncated=det.box.touches_edge(intr.width, intr.height, margin=2.0),
+                          side_cut=det.box.reaches_side(intr.width))
 
 
 #: Classes long enough to be seen obliquely, whose box edge nearer the path is their far end: their extent comes

@@ -72,6 +72,9 @@ class ObjectEstimate:
     #: `span_x` holds the object's own lateral extent, each edge from the depth of the pixels there, not
     #: both box edges at the near depth.
     span_at_edge_depth: bool = False
+    #: The box reaches the frame's left or right side (`Box.reaches_side`): the object goes on beyond the frame,
+    #: so the box's centre is not the object's, and its near depth belongs to the cut side.
+    side_cut: bool = False
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ def class_family(name: str) -> str:
 
 
 def nearest_lateral(span: tuple[float, float] | None, centre_lateral: float, x_vip: float,
-                    at_edge_depth: bool = False) -> float:
+                    at_edge_depth: bool = False, whole_vehicle: bool = False) -> float:
     """Signed lateral offset (m) from the VIP's path to the nearest point of the object's ground
     extent; 0 when the path runs through it.
 
@@ -57,11 +57,19 @@ def nearest_lateral(span: tuple[float, float] | None, centre_lateral: float, x_v
     is. Otherwise `span` holds the box edges placed at the object's measured (near) depth. For an object seen
     obliquely the edge nearer the path is often its far end, at a greater depth, so the edge at the
     near depth over-states how far the object reaches towards the path; the box centre under-states
-    it. The estimate is the midpoint of the two (the extent at half width)."""
+    it. The estimate is the midpoint of the two (the extent at half width), except for `whole_vehicle`.
+
+    `whole_vehicle`: a car, truck or bus whose box no side of the frame cuts; its box edges at the near depth are
+    used as they are. Measured over 50 realistic flights (`obstacles`, `default`, `adversarial` and two walks past
+    cars parked 1.3 and 1.5 m from the path, seeds 0-9), on cars within 3 m of the VIP, the zones' distance minus
+    the true footprint distance: whole boxes read +0.25 m (median; p10 -0.03, p90 +0.55) by the midpoint, too
+    far, and -0.06 m (p10 -0.33, p90 +0.29) by the edges; boxes cut by a side read +0.01 m by the midpoint and
+    -0.24 m by the edges (the visible part's near depth is then at the cut side, not at the edge towards the
+    path). Two-wheelers and people read -0.08 and +0.06 m by the midpoint, and keep it."""
     if span is None:
         return centre_lateral
     lo, hi = sorted(span)
-    if at_edge_depth:
+    if at_edge_depth or whole_vehicle:
         lo, hi = lo - x_vip, hi - x_vip
     else:
         c = centre_lateral + x_vip

@@ -30,7 +30,7 @@ from typing import Sequence
 from neo_flight.config import ZonesConfig, checked_section
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Hazard, ObjectEstimate
-from safety.zone_evidence import TrackEvidence, nearest_lateral
+from safety.zone_evidence import TrackEvidence, class_family, nearest_lateral
 from safety.zone_reference import vip_reference
 from safety.zone_tracks import ZoneTrack as _Track
 from safety.zone_tracks import match_tracks
@@ -233,7 +233,8 @@ class HazardZones:
             if not (math.isfinite(x) and math.isfinite(z)):
                 dropped += 1
                 continue
-            lateral, ahead = nearest_lateral(est.span_x, x - xv, xv, est.span_at_edge_depth), z - zv
+            whole_vehicle = class_family(est.detection.class_name) == "vehicle" and not est.side_cut
+            lateral, ahead = nearest_lateral(est.span_x, x - xv, xv, est.span_at_edge_depth, whole_vehicle), z - zv
             d = math.hypot(lateral, ahead)
             if d > self._track_range:
                 continue

@@ -8,7 +8,7 @@ change does on the very same perception output. That is how issue 14's false ala
 fixed; `python -m sim_sitl.cue_replay RUN_DIR ...` prints each run's strict figures and the pool.
 
 The records must carry what the zones use: each estimate's `det_score`, `span_x` (with
-`span_at_edge_depth`) and `truncated`
+`span_at_edge_depth`), `truncated` and `side_cut` (logs older than `side_cut` replay every box as whole)
 (`neo_flight/app/mission.py` logs them since issue 14).
 """
 from __future__ import annotations
@@ -35,7 +35,8 @@ def _estimate(e: Mapping[str, Any], det: Detection) -> ObjectEstimate:
     return ObjectEstimate(det, e["method"], float(e["distance"]), float(e["bearing"]), tuple(e["position"]),
                           bool(e.get("extrapolated", False)), e.get("score"), e.get("depth_age_s"), span,
                           bool(e.get("truncated", False)),
-                          span_at_edge_depth=bool(e.get("span_at_edge_depth", False)))
+                          span_at_edge_depth=bool(e.get("span_at_edge_depth", False)),
+                          side_cut=bool(e.get("side_cut", False)))
 
 
 def estimates_of(items: Iterable[Mapping[str, Any]]) -> list[ObjectEstimate]:

@@ -115,3 +115,12 @@ _MISSING = pytest.mark.xfail(strict=True, reason="issue 14 is open: under the re
 def test_realistic_acceptance_grid(grid_rows, scenario):
     summary = summarize(_rows(grid_rows, scenario))[0]
     assert not misses(summary), misses(summary)
+
+
+@pytest.mark.long
+def test_cars_parked_beside_the_path_are_cued_in_time(grid_rows):
+    """`parked_cars` (seeds 0-9, realistic): a car parallel to the path 1.3 m from it and an angled one whose rear
+    corner is 0.9 m from it. Beyond the issue's five scenarios, against the same targets: before a whole car's box
+    edge placed it (safety/zone_evidence.py), its imminent episodes were cued in time in 14 of 20."""
+    summary = summarize(_rows(grid_rows, "parked_cars"))[0]
+    assert not misses(summary), misses(summary)

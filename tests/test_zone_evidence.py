@@ -12,6 +12,7 @@ from neo_flight.evaluation.self_reliability import SelfReliability
 from neo_flight.pipeline_identity import DOMINANT_RATIO, dominant_vest
 from neo_flight.types import Box, Detection, ObjectEstimate
 from safety.zone_evidence import TrackEvidence, class_family, nearest_lateral
+from safety.zone_reference import vip_reference
 from safety.zones import HazardZones
 
 BOX = Box(400, 300, 460, 420)
@@ -247,3 +248,62 @@ def test_a_ghost_that_inherits_a_caution_track_does_not_escalate_it():
         upd = zones.update(t, vip, [_e("fused", 4.2, det=Detection(ghost_box, "car", 0.9), consistent=True)])
         t += 1 / 30
     assert [h.level for h in upd.hazards] == ["imminent"]
+
+
+def test_a_whole_vehicle_is_placed_by_its_box_edge():
+    # box edges at the near depth 1.0 and 3.0 m right of the path, centre 2.0 m
+    assert nearest_lateral((1.0, 3.0), 2.0, 0.0, whole_vehicle=True) == 1.0
+    assert nearest_lateral((-3.0, -1.0), -2.0, 0.0, whole_vehicle=True) == -1.0
+    assert nearest_lateral((1.0, 3.0), 2.0, 0.0) == 1.5  # every other object: the extent at half width
+    assert nearest_lateral((-0.5, 0.7), 0.1, 0.0, whole_vehicle=True) == 0.0
+
+
+def test_box_reaches_side_within_the_detectors_edge_noise():
+    assert Box(0, 300, 300, 500).reaches_side(960)
+    assert Box(20, 300, 300, 500).reaches_side(960)  # 2 px + 8 % of 280 px = 24.4 px
+    assert not Box(30, 300, 330, 500).reaches_side(960)
+    assert Box(700, 300, 958, 500).reaches_side(960)
+    assert not Box(300, 0, 500, 720).reaches_side(960)  # cut at the top and bottom only: its sides are its own
+
+
+def _car_passing(cls: str, side_cut: bool) -> set[str]:
+    """Levels raised for an object left of the path whose box edge at its near depth is 1.2 m from the path and
+    whose box centre is 2.2 m from it, 0.5 m ahead of the VIP."""
+    zones = HazardZones(ZonesConfig())
+    vip = ObjectEstimate(Detection(Box(450, 200, 510, 500), "person", 0.95, is_vip=True), "neo", 3.0, 0.0,
+                         (0.0, 0.0, 3.0))
+    xv, zv = vip_reference(vip)
+    det = Detection(Box(0 if side_cut else 40, 300, 300, 500), cls, 0.9)
+    z = zv + 0.5
+    car = ObjectEstimate(det, "fused", z, 0.0, (-2.2, 0.0, z), span_x=(-3.2, -1.2), consistent=True,
+                         side_cut=side_cut)
+    levels = set()
+    for i in range(30):
+        levels.update(h.level for h in zones.update(i / 30.0, vip, [car]).hazards)
+    return levels
+
+
+def test_a_whole_car_beside_the_path_is_imminent_where_a_cut_one_or_a_bicycle_is_not():
+    """Issue 14: a whole car's box edge towards the path is its nearest point (or lies beyond it): the midpoint
+    read cars 1.3 m beside the path too far and cued their imminent episodes late (`parked_cars`). A box cut by the
+    frame's side keeps the midpoint: its near depth is at the cut side, so the edge there reads near."""
+    assert "imminent" in _car_passing("car", side_cut=False)  # hypot(1.2, 0.5) = 1.3 m
+    assert _car_passing("car", side_cut=True) == {"caution"}  # midpoint 1.7 m: hypot(1.7, 0.5) = 1.77 m
+    assert _car_passing("bicycle", side_cut=False) == {"caution"}
+
+
+def test_side_cut_is_set_by_perception_and_survives_the_flight_log():
+    """The zones read `side_cut`; the flight log must carry it so a log replays the cues as flown."""
+    import json
+
+    from neo_flight.app.mission import _est
+    from neo_flight.pipeline_scene import object_estimate
+    from neo_flight.types import CameraIntrinsics
+    from sim_sitl.cue_replay import estimates_of
+
+    intr = CameraIntrinsics(960, 720, 546.0, 546.0, 480.0, 360.0)
+    cut = object_estimate(Detection(Box(6, 300, 300, 500), "car", 0.9), "geometric", 4.0, intr)
+    whole = object_estimate(Detection(Box(60, 300, 300, 500), "car", 0.9), "geometric", 4.0, intr)
+    assert cut.side_cut and not whole.side_cut
+    logged = json.loads(json.dumps([_est(cut), _est(whole)]))
+    assert [e.side_cut for e in estimates_of(logged)] == [True, False]

@@ -490,5 +490,6 @@ def _est(e: ObjectEstimate) -> dict:
         "span_x": e.span_x,
         "span_at_edge_depth": e.span_at_edge_depth,
         "truncated": e.truncated,
+        "side_cut": e.side_cut,
         "depth_age_s": e.depth_age_s,
     }
