@@ -107,7 +107,8 @@ def test_realistic_grid_keeps_the_safety_rules(grid_rows, scenario):
 #: meet every target and are asserted.
 _MEETS = ("obstacles", "second_vest")
 _MISSING = pytest.mark.xfail(strict=True, reason="issue 14 is open: under the realistic profile the stack misses the "
-                                                 "band (and on adversarial strict precision) here (README table)")
+                                                 "band here (default, turns: issue 13's envelope) or the strict "
+                                                 "precision (adversarial) (README table)")
 
 
 @pytest.mark.long
