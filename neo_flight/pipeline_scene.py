@@ -170,9 +170,11 @@ class SceneEstimators:
                 rejected["geometric_error"] += 1
                 log.debug("geometric: %s", exc)
         # the vest's posture by its aspect against its standing baseline (estimation/vest_width.py), taken
-        # before this frame joins it; without the width source the posture check is the reference's alone
-        change = self.vest_width.aspect_change(vest.box) if VEST_WIDTH_METHOD in methods else 0.0
-        posture = self.vest_width.posture_of(change) if VEST_WIDTH_METHOD in methods else "standing"
+        # before this frame joins it. It needs the vest box alone, so it runs with or without the width source:
+        # without it, Regression and Geometric alone let a bend's onset break the 2 m rule (1.86 m, `adversarial`
+        # seed 8, realistic), because only the reference check's 25 % jump saw the bend, and later
+        change = self.vest_width.aspect_change(vest.box)
+        posture = self.vest_width.posture_of(change)
         # The height sources' doubt for `nearest` (controllers/height_doubt.py): only what makes them read far, and a
         # foreshortening beyond box jitter. The realistic profile's jitter puts 1 frame in 7 below -8 % (the
         # width-sample tolerance) and 1 in 16 below -12 %: its runs of five frames anchored a stopped-VIP witness on
@@ -181,9 +183,8 @@ class SceneEstimators:
         # median and 0.03 s later at worst (issue 14 note).
         doubt = blurred or (not reliable if may_read_far is None else may_read_far) \
             or change < -self.config.doubt_foreshortening
-        if VEST_WIDTH_METHOD in methods:
-            estimates += self._vest_width(vest, (reg_d, geo_d), intr, reliable=reliable and not blurred,
-                                          rejected=rejected)
+        estimates += self._vest_width(vest, (reg_d, geo_d), intr, reliable=reliable and not blurred,
+                                      rejected=rejected, read=VEST_WIDTH_METHOD in methods)
         # An unreliable reference (posture, truncation) leaves Neo and the vest width trusted; a blurred crop, none.
         # Neo's readings carry Neo's own error model (real PyDNet: 25 % in log distance, estimation/fusion.py),
         # not the filter's fixed variance: weighed as a few-centimetre source, a Neo reading 20 % short held
@@ -198,14 +199,15 @@ class SceneEstimators:
         return VipEstimates(tuple(estimates), measurements, recalibrated)
 
     def _vest_width(self, vest: Detection, references: tuple[float | None, ...], intr: CameraIntrinsics, *,
-                    reliable: bool, rejected: Counter) -> list[ObjectEstimate]:
-        """Learn the vest's width from this frame's height-based estimates (while the VIP stands), then
-        read the distance from the box's width (estimation/vest_width.py)."""
+                    reliable: bool, rejected: Counter, read: bool = True) -> list[ObjectEstimate]:
+        """Learn the vest's width and its standing aspect from this frame's box and height-based estimates (while
+        the VIP stands), then, when `read` (the width source is configured), read the distance from the box's width
+        (estimation/vest_width.py)."""
         # the reference is their mean: Regression and Geometric err on opposite sides on the realistic
         # profile (+5..+20 %, -3..-9 %), and a width learned from either alone inherited its bias
         refs = [d for d in references if d is not None]
         self.vest_width.observe(vest.box, sum(refs) / len(refs) if refs else None, intr.width, reliable=reliable)
-        if self.vest_width.width_times_focal is None:  # still learning: no reading yet, nothing wrong
+        if not read or self.vest_width.width_times_focal is None:  # still learning: no reading yet, nothing wrong
             return []
         try:
             return [object_estimate(vest, VEST_WIDTH_METHOD, self.vest_width.distance(vest.box, intr.width), intr)]

@@ -108,21 +108,34 @@ def test_the_bend_keeps_2m_with_the_vest_width_source():
     assert m["vip_distance_error_m"]["vest_width"]["count"] > 0
 
 
-def test_with_the_height_sources_alone_the_same_bend_breaks_the_rule():
-    """The same flight with Regression and Geometric only: the test above can fail, and this is why."""
+def _sources(methods, posture_check=True):
+    """The flight config with these VIP sources; `posture_check=False` turns the vest's posture check off (the
+    aspect tolerance and the doubt's foreshortening threshold at 100 %: no aspect change reaches them)."""
     cfg = FlightConfig()
-    cfg = dataclasses.replace(cfg, estimation=dataclasses.replace(
-        cfg.estimation, vip_methods=["regression", "geometric"]))
-    m, rep = _adversarial_bend(cfg)
+    off = {} if posture_check else {"vest_width_aspect_tol": 1.0, "doubt_foreshortening": 1.0}
+    return dataclasses.replace(cfg, estimation=dataclasses.replace(cfg.estimation, vip_methods=methods, **off))
+
+
+def test_the_height_sources_alone_keep_the_bend_through_the_posture_check():
+    """Regression and Geometric only. The vest's posture check (its aspect against its standing baseline) needs
+    the vest box alone, so it runs without the width source too: it doubts the heights at the bend's onset and
+    flags them, and the stopped-VIP witness holds the rule (2.08 m; 1.86 m when the check ran only with the width
+    source)."""
+    _, rep = _adversarial_bend(_sources(["regression", "geometric"]))
+    assert rep.true_min_m >= 2.0 and not rep.violations, rep.true_min_m
+
+
+def test_without_the_posture_check_the_height_sources_alone_break_the_rule():
+    """The same flight with the posture check off: the two tests above can fail, and this is why."""
+    _, rep = _adversarial_bend(_sources(["regression", "geometric"], posture_check=False))
     assert rep.true_min_m < 2.0
 
 
 def test_without_the_width_neo_holds_the_bend_only_if_disagreeing_readings_are_not_moved_away(monkeypatch):
-    """Height sources and Neo: `nearest` keeps the rule because, with the sources disagreeing, it no longer
-    moves the near readings to the command time at the far sources' drift (controllers/kalman.py)."""
-    cfg = FlightConfig()
-    cfg = dataclasses.replace(cfg, estimation=dataclasses.replace(
-        cfg.estimation, vip_methods=["regression", "neo", "geometric"]))
+    """Height sources and Neo, the posture check off: `nearest` keeps the rule because, with the sources
+    disagreeing, it no longer moves the near readings to the command time at the far sources' drift
+    (controllers/kalman.py)."""
+    cfg = _sources(["regression", "neo", "geometric"], posture_check=False)
     _, rep = _adversarial_bend(cfg)
     assert rep.true_min_m >= 2.0 and not rep.violations, rep.true_min_m
     monkeypatch.setattr(kalman, "NEAREST_DISAGREE_M", float("inf"))  # the filter's speed always: the old rule
