@@ -118,7 +118,7 @@ class VestWidthEstimator:
         Every reliable box cut by neither side of the frame joins the aspect baseline (a lasting change of how
         the vest sits is learned once the reference check rebases on it, pipeline_identity.REBASE_S); only a
         standing, reliable frame with a finite reference is a width sample."""
-        if _cut_at_side(box, frame_width) or not (box.width > 0.0 and box.height > 0.0):
+        if box.reaches_side(frame_width, frac=0.0) or not (box.width > 0.0 and box.height > 0.0):
             return False
         accept = (reliable and reference_m is not None and math.isfinite(reference_m) and reference_m > 0.0
                   and self.standing(box))
@@ -136,12 +136,8 @@ class VestWidthEstimator:
         """Forward distance, m, from the box's width; EstimationError when it cannot be read."""
         if self._width is None:
             raise EstimationError(f"vest width not learned yet ({len(self._widths)} of {self.min_samples} samples)")
-        if _cut_at_side(box, frame_width):
+        if box.reaches_side(frame_width, frac=0.0):
             raise EstimationError("vest box cut by a side of the frame: its width is not the vest's")
         if not box.width > 0.0:
             raise EstimationError(f"vest box has no width ({box.as_tuple()})")
         return self._width / box.width
-
-
-def _cut_at_side(box: Box, frame_width: int, margin_px: float = 2.0) -> bool:
-    return box.x1 <= margin_px or box.x2 >= frame_width - margin_px
