@@ -348,7 +348,7 @@ class VipFilter:
         d, rate, var = float(x[0]), u - self.own.speed_at(tq), float(p[0, 0])
         age = tq - self._last_accept_t if self._last_accept_t is not None else math.inf
         status = self._status(age, var)
-        return VipTrack(tq, d, rate, var, status, age, self._nearest(tq, d, u), self._bearing, snapshot)
+        return VipTrack(tq, d, rate, var, status, age, self._nearest(tq, d, u), self._bearing, snapshot, u)
 
     # ------------------------------------------------------------------ internals
 

@@ -148,6 +148,9 @@ class VipTrack:
     nearest: float | None = None
     bearing: float = 0.0
     rejected: Mapping[str, int] = field(default_factory=dict)
+    #: The VIP's own ground speed along the line of sight, m/s (forward positive; NaN when unknown): the
+    #: filter's second state (controllers/kalman.py), `rate` plus the drone's own forward speed.
+    ground_speed: float = math.nan
 
     def __post_init__(self) -> None:
         if self.status not in TRACK_STATUSES:

@@ -8,7 +8,9 @@ its box overlaps the track's last box (IoU >= `MATCH_IOU`, the usual SORT-style 
 position lies within the match radius; overlapping boxes are preferred.
 
 Smoothing: the relative position (lateral, ahead) is smoothed exponentially with gain `ALPHA`
-(~3 frames' memory at 30 fps); a single range outlier is held back (`ZoneTrack.smooth`).
+(~3 frames' memory at 30 fps); a single range outlier is held back (`ZoneTrack.smooth`). Between two
+observations the smoothed position first moves back by the VIP's own walk (`advance_m`, the static-world
+model: what the VIP walks towards comes nearer at the VIP's speed), so the memory adds no lag to it.
 Tried and dropped: an alpha-beta filter predicting the position from the capture time to the
 decision time (perception is 0.2-0.3 s late). Replayed over 15 realistic flights its rate
 estimate was noise-driven: wrong cues 13 -> 20 for one more imminent episode cued in time.
@@ -76,6 +78,8 @@ class ZoneTrack:
     outliers: int = 0
     #: Observations in a row at caution level or above.
     caution_run: int = 0
+    #: Capture time of the last observation, s (NaN before the first).
+    t_obs: float = math.nan
 
     @property
     def confirmed(self) -> bool:
@@ -86,8 +90,11 @@ class ZoneTrack:
         """Confirmed and lately supported (safety.zone_evidence): else it is let clear."""
         return self.evidence is None or self.evidence.supported
 
-    def smooth(self, lateral: float, ahead: float) -> tuple[float, float, float]:
+    def smooth(self, lateral: float, ahead: float, advance_m: float = 0.0) -> tuple[float, float, float]:
         """Fold in one measurement of the relative position; the smoothed (lateral, ahead, distance).
+
+        `advance_m`: how far the VIP walked along the heading since the last observation; the smoothed position
+        moves back by it first (a static object is that much nearer), so smoothing adds no lag to the VIP's walk.
 
         A measurement further from the smoothed position than `OUTLIER_FRAC` of the object's range
         (and at least `OUTLIER_MIN_M`) is held back: one such frame is a range outlier (the track
@@ -95,7 +102,9 @@ class ZoneTrack:
         Not before the track has `OUTLIER_AFTER_FRAMES` observations."""
         if self.evidence is None or self.evidence.frames <= 1:
             self.s_lat, self.s_ahead, self.outliers = lateral, ahead, 0
-        elif self.evidence.frames > OUTLIER_AFTER_FRAMES and \
+            return self.s_lat, self.s_ahead, math.hypot(self.s_lat, self.s_ahead)
+        self.s_ahead -= advance_m
+        if self.evidence.frames > OUTLIER_AFTER_FRAMES and \
                 math.hypot(lateral - self.s_lat, ahead - self.s_ahead) > max(OUTLIER_MIN_M, OUTLIER_FRAC * self.z):
             self.outliers += 1
             if self.outliers >= 2:

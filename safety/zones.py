@@ -15,6 +15,15 @@ row, and not from nothing while the VIP's reference is unreliable (bending, sitt
 The VIP's position is `safety.zone_reference.vip_reference` of the scene's VIP estimates; tracks,
 their identity and smoothing are `safety.zone_tracks`, their evidence `safety.zone_evidence`.
 
+The VIP's own walk: obstacles are measured relative to the VIP, who walks on between two frames. Given the
+VIP's ground speed u (`VipTrack.ground_speed`, the VIP filter's own state) and each frame's capture time, a
+track's smoothed position moves u * (time since its last observation) nearer along the heading before the new
+frame is folded in (a static world seen from a walking VIP), so the smoothing does not lag the VIP's walk.
+Replayed over 130 realistic flights of 2026-12-24 (issue 14): imminent episodes cued in time 0.95 -> 0.975
+(`obstacles`), 25 -> 28 of 30 (a walk past a bystander, a bicycle and a scooter close to the path), wrong cues
+0.1-0.4 a minute more. Positions are not predicted on to the decision time across the perception delay: the
+fused ranges then read two-wheelers and cars 0.16-0.19 m near (median), and wrong cues trebled.
+
 VIP unseen: the last VIP position is kept for `vip_hold_s`; after that there is no
 reference to measure from, every hazard is cleared and no hazards are reported
 until the VIP is seen again (the supervisor holds and cues "guidance lost" then).
@@ -35,7 +44,8 @@ from safety.zone_reference import vip_reference
 from safety.zone_tracks import ZoneTrack as _Track
 from safety.zone_tracks import match_tracks
 
-__all__ = ["HazardZones", "ZoneUpdate", "Transition", "classify", "TRANSITION_KINDS", "SIDES", "CAUTION_RUN_FRAMES"]
+__all__ = ["HazardZones", "ZoneUpdate", "Transition", "classify", "walk_speed", "TRANSITION_KINDS", "SIDES",
+           "CAUTION_RUN_FRAMES", "MAX_WALK_SPEED_MPS"]
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +67,18 @@ _COAST_MIN_FRAMES = 5
 #: Replayed over 15 realistic flights: wrong cues 8 -> 5, every caution episode still cued (12 of
 #: 39 within 0.5 s of its start against 16).
 CAUTION_RUN_FRAMES = 6
+#: The VIP's walk is predicted at no more than this, m/s (a brisk walk; a filter speed beyond it is noise),
+#: and never below 0: a static object is never moved farther than measured.
+MAX_WALK_SPEED_MPS = 2.5
+
+
+def walk_speed(vip_speed_mps: float | None) -> float:
+    """The VIP's speed the zones move their tracks by, m/s: 0 when unknown, else clipped to [0, MAX_WALK_SPEED_MPS]."""
+    try:
+        u = 0.0 if vip_speed_mps is None else float(vip_speed_mps)
+    except (TypeError, ValueError):
+        return 0.0
+    return min(MAX_WALK_SPEED_MPS, max(0.0, u)) if math.isfinite(u) else 0.0
 
 
 def classify(distance_to_vip: float, bands: ZonesConfig | tuple[float, float] | None = None) -> str | None:
@@ -143,13 +165,18 @@ class HazardZones:
         self._current = []
 
     def update(self, t: float, vip: ObjectEstimate | Sequence[ObjectEstimate] | None,
-               obstacles: Sequence[ObjectEstimate], vip_reliable: bool = True) -> ZoneUpdate:
+               obstacles: Sequence[ObjectEstimate], vip_reliable: bool = True, *,
+               capture_t: float | None = None, vip_speed_mps: float | None = None) -> ZoneUpdate:
         """Place the VIP and obstacles on the ground plane, band them, and report changes.
 
         `vip`: the scene's VIP estimates (the reference is chosen among them: safety.zone_reference),
         or one estimate taken as it is; `vip_reliable`: whether the vest-based estimates place the VIP
-        (`safety.zone_reference.vest_reference_reliable`)."""
+        (`safety.zone_reference.vest_reference_reliable`); `capture_t`: when the estimates' frame was
+        captured (default t); `vip_speed_mps`: the VIP's ground speed along the heading (None: not known, the
+        tracks are not moved; module doc, "the VIP's own walk")."""
         self.stats["frames"] += 1
+        u = walk_speed(vip_speed_mps)
+        tc = float(capture_t) if capture_t is not None and math.isfinite(capture_t) else float(t)
         vip_xz = self._vip_position(t, vip, vip_reliable)
         self._reference_reliable = bool(vip_reliable)
         if vip_xz is None:
@@ -174,12 +201,14 @@ class HazardZones:
                 tr.last_seen = t
                 tr.x, tr.z, tr.box = p[1], p[2], p[7]
                 self._evidence(tr, p)
-                raw = self._observe(tr, *tr.smooth(p[3], p[4]))
+                advance = u * (tc - tr.t_obs) if tc > tr.t_obs else 0.0
+                tr.t_obs = tc
+                raw = self._observe(tr, *tr.smooth(p[3], p[4], advance))
             self._step_level(tr, raw, t, transitions)
         for p in points:
             if p[6] is None:  # unmatched: a new tentative track
                 tr = _Track(self._next_id, p[0], p[1], p[2], t, t, deque(maxlen=self._n), box=p[7],
-                            evidence=TrackEvidence(self.config.confirm_score, self._k))
+                            evidence=TrackEvidence(self.config.confirm_score, self._k), t_obs=tc)
                 self._next_id += 1
                 self._evidence(tr, p)
                 raw = self._observe(tr, *tr.smooth(p[3], p[4]))

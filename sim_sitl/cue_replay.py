@@ -9,13 +9,15 @@ fixed; `python -m sim_sitl.cue_replay RUN_DIR ...` prints each run's strict figu
 
 The records must carry what the zones use: each estimate's `det_score`, `span_x` (with
 `span_at_edge_depth`), `truncated` and `side_cut` (logs older than `side_cut` replay every box as whole)
-(`neo_flight/app/mission.py` logs them since issue 14).
+(`neo_flight/app/mission.py` logs them since issue 14), and the frame's `capture_t` and the track's
+`ground_speed` (the VIP's walk the zones move their tracks by; `vip_speed_of`).
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -27,7 +29,7 @@ from safety.zone_reference import vest_reference_reliable
 from safety.zones import HazardZones
 from sim_sitl.strict_cues import strict_cue_metrics
 
-__all__ = ["replay_cues", "estimates_of", "main"]
+__all__ = ["replay_cues", "estimates_of", "vip_speed_of", "main"]
 
 
 def _estimate(e: Mapping[str, Any], det: Detection) -> ObjectEstimate:
@@ -55,6 +57,21 @@ def estimates_of(items: Iterable[Mapping[str, Any]]) -> list[ObjectEstimate]:
     return out
 
 
+def vip_speed_of(r: Mapping[str, Any]) -> float | None:
+    """The VIP's ground speed the mission gave the zones in a frame record: its track's `ground_speed`; in
+    logs older than that field, the track's `rate` plus the drone's forward speed from the logged telemetry
+    (NED velocity and yaw), which is how the filter forms it. None when the record has neither."""
+    track = r.get("track") or {}
+    if "ground_speed" in track:
+        return track["ground_speed"]
+    tel = r.get("telemetry") or {}
+    try:
+        vn, ve, yaw = float(tel["velocity"][0]), float(tel["velocity"][1]), float(tel["attitude"][2])
+        return float(track["rate"]) + vn * math.cos(yaw) + ve * math.sin(yaw)
+    except (KeyError, TypeError, ValueError, IndexError):
+        return None
+
+
 def _hazard_record(h: Any) -> dict[str, Any]:
     return dataclasses.asdict(h)
 
@@ -79,7 +96,8 @@ def replay_cues(records: Iterable[Mapping[str, Any]], config: FlightConfig | Non
             obstacles = fuse_per_detection(estimates_of(r["estimates"]["obstacles"]), zc.method)
             update = zones.update(t, estimates_of(r["estimates"]["vip"]), obstacles,
                                   vip_reliable=vest_reference_reliable(r.get("heights_may_read_far"),
-                                                                       r.get("reference_reliable", True)))
+                                                                       r.get("reference_reliable", True)),
+                                  capture_t=r.get("capture_t"), vip_speed_mps=vip_speed_of(r))
             policy.on_zones(t, update)
             hazards = update.hazards
         else:

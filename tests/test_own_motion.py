@@ -80,8 +80,11 @@ def test_own_speed_track_reports_relative_rate_and_leaves_filter_untouched():
         f.update_measurements(t, [VipMeasurement(t, 3.0 + 0.2 * t, "regression", 0.0)])  # VIP at 1.2 m/s
     tr = f.track(2.5)
     assert tr.rate == pytest.approx(0.2, abs=0.05)  # d_dot, not the VIP's own speed
+    assert tr.ground_speed == pytest.approx(1.2, abs=0.05)  # the VIP's own walk (the hazard zones use it)
     f.own_speed(2.5, 0.0)  # the drone stopped: the VIP's 1.2 m/s now all opens the gap
     assert f.track(2.6).rate == pytest.approx(1.2, abs=0.05)
+    assert f.track(2.6).ground_speed == pytest.approx(1.2, abs=0.05)
+    assert math.isnan(VipFilter().track(1.0).ground_speed)  # no track: not known
     t0 = f.time
     f.track(5.0)
     assert f.time == t0

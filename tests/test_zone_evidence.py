@@ -307,3 +307,19 @@ def test_side_cut_is_set_by_perception_and_survives_the_flight_log():
     assert cut.side_cut and not whole.side_cut
     logged = json.loads(json.dumps([_est(cut), _est(whole)]))
     assert [e.side_cut for e in estimates_of(logged)] == [True, False]
+
+
+def test_the_vips_walk_replays_from_the_track_or_from_older_logs_telemetry():
+    """The zones move their tracks by the VIP's ground speed (safety/zones.py); a replay reads the speed the
+    mission gave them from the logged track, and for logs older than that field forms it as the filter does:
+    the relative rate plus the drone's forward speed (NED velocity turned by the yaw)."""
+    from sim_sitl.cue_replay import vip_speed_of
+
+    assert vip_speed_of({"track": {"rate": 0.2, "ground_speed": 1.1}}) == 1.1
+    assert vip_speed_of({"track": {"rate": 0.2, "ground_speed": None}}) is None  # NaN is logged as null
+    north = {"velocity": [1.0, 0.0, 0.0], "attitude": [0.0, 0.0, 0.0]}
+    east = {"velocity": [0.0, 1.0, 0.0], "attitude": [0.0, 0.0, math.pi / 2]}
+    assert vip_speed_of({"track": {"rate": 0.2}, "telemetry": north}) == pytest.approx(1.2)
+    assert vip_speed_of({"track": {"rate": 0.2}, "telemetry": east}) == pytest.approx(1.2)
+    assert vip_speed_of({"track": {"rate": 0.2}, "telemetry": None}) is None
+    assert vip_speed_of({"track": None}) is None

@@ -8,7 +8,7 @@ from neo_flight.config import ZonesConfig
 from neo_flight.errors import InvalidInputError
 from neo_flight.types import Box, Detection, ObjectEstimate
 from safety.zone_reference import VIP_HALF_DEPTH_M
-from safety.zones import CAUTION_RUN_FRAMES, HazardZones, classify
+from safety.zones import CAUTION_RUN_FRAMES, MAX_WALK_SPEED_MPS, HazardZones, classify, walk_speed
 
 _BOX_SEQ = iter(range(10**9))
 
@@ -269,3 +269,39 @@ def test_leaving_a_band_needs_the_hysteresis_margin():
         upd = zones.update(2 + i * 0.1, vip_at(), [est("car", 0.0, 3.0 + 1.8, box=box)])
     assert upd.hazards[0].level == "caution"
     assert [tr.kind for tr in upd.transitions] == [] and zones.stats["raised"] == 1
+
+
+# ---------------------------------------------------------------------- the VIP's own walk
+
+def _walk_towards_static_car(vip_speed, speed=1.2, dt=1.0 / 15.0, frames=40, delay=0.2):
+    """A drone following a VIP who walks at `speed` towards a car 1 m to the right of the path, static in the
+    world (the camera keeps the VIP 3 m ahead, so the car's camera-frame depth falls at `speed`); noise-free.
+    Returns (hazard distance, true distance at the frame's capture) per frame once a hazard is up."""
+    zones = HazardZones()
+    box = Box(600, 300, 700, 380)  # one box throughout: identity by overlap
+    out = []
+    for i in range(frames):
+        capture = i * dt
+        z = 9.0 - speed * capture
+        upd = zones.update(capture + delay, vip_at(), [est("car", 1.0, z, box=box)],
+                           capture_t=capture, vip_speed_mps=vip_speed)
+        if upd.hazards:
+            out.append((upd.hazards[0].distance_to_vip, math.hypot(1.0, z - 3.0)))
+    return out
+
+
+def test_tracks_move_with_the_vips_walk_so_smoothing_does_not_lag_it():
+    moved = _walk_towards_static_car(vip_speed=1.2)
+    unmoved = _walk_towards_static_car(vip_speed=None)
+    assert moved and unmoved
+    # moved by the walk, the smoothed position of a static object is its measured one at every capture
+    assert max(abs(d - truth) for d, truth in moved) < 1e-9
+    # not moved, the smoothing's memory (ALPHA 0.35) lags the walk: (1 - ALPHA) / ALPHA frames of 8 cm
+    lag = unmoved[-1][0] - unmoved[-1][1]
+    assert lag > 0.1
+
+
+@pytest.mark.parametrize("given, used", [(None, 0.0), (float("nan"), 0.0), ("fast", 0.0), (-0.8, 0.0),
+                                         (1.3, 1.3), (9.0, MAX_WALK_SPEED_MPS)])
+def test_walk_speed_is_never_negative_nor_beyond_a_brisk_walk(given, used):
+    assert walk_speed(given) == used

@@ -174,7 +174,7 @@ class FollowMission:
         telemetry = self._telemetry(errs)
         own_speed(self.filter, telemetry)  # the drone's own motion is a known input of the VIP filter
         track = self._filter(command_t, scene, errs)
-        hazards, zone_update = self._zones(t, scene, errs)
+        hazards, zone_update = self._zones(t, scene, track, errs)
         stop = self._stop_requested or self._poll_stop()
         decision = self.supervisor.update(
             t,
@@ -248,15 +248,17 @@ class FollowMission:
             self._home = tuple(tel.position)  # type: ignore[assignment]
         return tel
 
-    def _zones(self, t: float, scene: SceneEstimate | None, errs: list[str]):
+    def _zones(self, t: float, scene: SceneEstimate | None, track: VipTrack | None, errs: list[str]):
         if scene is None:
             return list(self.zones.current()) if hasattr(self.zones, "current") else [], None
         method = self.config.safety.zones.method
         obstacles = fuse_per_detection(scene.obstacles, method)  # Neo/Geometric/ground fusion (issue 14)
         try:
-            # the zones pick the VIP reference among all the VIP's estimates (safety.zone_reference)
+            # the zones pick the VIP reference among all the VIP's estimates (safety.zone_reference), and move
+            # their tracks by the VIP's walk between captures (the filter's ground speed)
             update = self.zones.update(t, scene.vip_estimates, obstacles, vip_reliable=vest_reference_reliable(
-                getattr(scene, "heights_may_read_far", None), getattr(scene, "reference_reliable", True)))
+                getattr(scene, "heights_may_read_far", None), getattr(scene, "reference_reliable", True)),
+                capture_t=scene.t, vip_speed_mps=track.ground_speed if track is not None else None)
         except Exception as exc:
             errs.append(self._count("zones", exc))
             return [], None
