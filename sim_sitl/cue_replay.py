@@ -10,7 +10,7 @@ fixed; `python -m sim_sitl.cue_replay RUN_DIR ...` prints each run's strict figu
 The records must carry what the zones use: each estimate's `det_score`, `span_x` (with
 `span_at_edge_depth`), `truncated` and `side_cut` (logs older than `side_cut` replay every box as whole)
 (`neo_flight/app/mission.py` logs them since issue 14), and the frame's `capture_t` and the track's
-`ground_speed` (the VIP's walk the zones move their tracks by; `vip_speed_of`).
+`vip_walk_mps` (the VIP's walk the zones move their tracks by; `vip_speed_of`).
 """
 from __future__ import annotations
 
@@ -57,14 +57,20 @@ def estimates_of(items: Iterable[Mapping[str, Any]]) -> list[ObjectEstimate]:
     return out
 
 
-def vip_speed_of(r: Mapping[str, Any]) -> float | None:
-    """The VIP's ground speed the mission gave the zones in a frame record: its track's `ground_speed`; in
-    logs older than that field, the track's `rate` plus the drone's forward speed from the logged telemetry
-    (NED velocity and yaw), which is how the filter forms it. None when the record has neither."""
+def vip_speed_of(r: Mapping[str, Any], following: bool = True) -> float | None:
+    """The VIP's ground speed the mission gave the zones in a frame record (`vip_walk_mps`). Logs older than
+    that key are read by `neo_flight.app.mission.zone_walk_speed`'s rule (`following`: the state the frame
+    started in, the previous record's): none unless following and tracking on live telemetry; then the track's
+    `ground_speed`, or before that field its `rate` plus the drone's forward speed from the logged telemetry
+    (NED velocity and yaw), which is how the filter forms it."""
+    if "vip_walk_mps" in r:
+        return r["vip_walk_mps"]
     track = r.get("track") or {}
+    tel = r.get("telemetry") or {}
+    if not following or track.get("status") != "tracking" or not tel.get("link_ok"):
+        return None
     if "ground_speed" in track:
         return track["ground_speed"]
-    tel = r.get("telemetry") or {}
     try:
         vn, ve, yaw = float(tel["velocity"][0]), float(tel["velocity"][1]), float(tel["attitude"][2])
         return float(track["rate"]) + vn * math.cos(yaw) + ve * math.sin(yaw)
@@ -89,6 +95,7 @@ def replay_cues(records: Iterable[Mapping[str, Any]], config: FlightConfig | Non
         if r.get("type") != "frame":
             continue
         t = float(r["t"])
+        following = state == "follow"  # the state the frame started in (the zones run before the supervisor)
         if r.get("state") != state:
             state = r.get("state")
             policy.on_state(t, state, r.get("reason", ""))
@@ -97,7 +104,7 @@ def replay_cues(records: Iterable[Mapping[str, Any]], config: FlightConfig | Non
             update = zones.update(t, estimates_of(r["estimates"]["vip"]), obstacles,
                                   vip_reliable=vest_reference_reliable(r.get("heights_may_read_far"),
                                                                        r.get("reference_reliable", True)),
-                                  capture_t=r.get("capture_t"), vip_speed_mps=vip_speed_of(r))
+                                  capture_t=r.get("capture_t"), vip_speed_mps=vip_speed_of(r, following))
             policy.on_zones(t, update)
             hazards = update.hazards
         else:

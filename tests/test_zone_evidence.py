@@ -309,17 +309,34 @@ def test_side_cut_is_set_by_perception_and_survives_the_flight_log():
     assert [e.side_cut for e in estimates_of(logged)] == [True, False]
 
 
-def test_the_vips_walk_replays_from_the_track_or_from_older_logs_telemetry():
-    """The zones move their tracks by the VIP's ground speed (safety/zones.py); a replay reads the speed the
-    mission gave them from the logged track, and for logs older than that field forms it as the filter does:
+def test_the_vips_walk_replays_as_the_mission_gave_it_to_the_zones():
+    """The zones move their tracks by the VIP's ground speed (safety/zones.py) while following and the filter
+    tracks the VIP on live telemetry (`zone_walk_speed`); a replay reads the speed the mission logged, and for older logs applies
+    the same rule to the logged track, forming the speed as the filter does before `ground_speed` was logged:
     the relative rate plus the drone's forward speed (NED velocity turned by the yaw)."""
+    from neo_flight.app.mission import zone_walk_speed
+    from neo_flight.types import Telemetry, VipTrack
     from sim_sitl.cue_replay import vip_speed_of
 
-    assert vip_speed_of({"track": {"rate": 0.2, "ground_speed": 1.1}}) == 1.1
-    assert vip_speed_of({"track": {"rate": 0.2, "ground_speed": None}}) is None  # NaN is logged as null
-    north = {"velocity": [1.0, 0.0, 0.0], "attitude": [0.0, 0.0, 0.0]}
-    east = {"velocity": [0.0, 1.0, 0.0], "attitude": [0.0, 0.0, math.pi / 2]}
-    assert vip_speed_of({"track": {"rate": 0.2}, "telemetry": north}) == pytest.approx(1.2)
-    assert vip_speed_of({"track": {"rate": 0.2}, "telemetry": east}) == pytest.approx(1.2)
-    assert vip_speed_of({"track": {"rate": 0.2}, "telemetry": None}) is None
-    assert vip_speed_of({"track": None}) is None
+    def tel(link_ok):
+        return Telemetry(1.0, True, "GUIDED", (0, 0, -1.5), 1.5, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 80.0, 0.0, link_ok)
+
+    track = VipTrack(1.0, 3.0, 0.2, 0.01, "tracking", 0.1, ground_speed=1.2)
+    assert zone_walk_speed(track, tel(True)) == 1.2
+    assert zone_walk_speed(track, tel(False)) is None  # the drone's own speed is stale: so is the VIP's
+    assert zone_walk_speed(track, tel(True), following=False) is None  # a take-off's climb moves every reading
+    assert zone_walk_speed(track, None) is None
+    assert zone_walk_speed(VipTrack(1.0, 3.0, 0.2, 0.01, "coasting", 0.6, ground_speed=1.2), tel(True)) is None
+    assert zone_walk_speed(VipTrack(1.0, 3.0, 0.2, 0.01, "tracking", 0.1), tel(True)) is None  # NaN: unknown
+
+    assert vip_speed_of({"vip_walk_mps": 1.1, "track": {"status": "coasting"}}) == 1.1
+    assert vip_speed_of({"vip_walk_mps": None, "track": {"status": "tracking", "ground_speed": 1.0}}) is None
+    north = {"velocity": [1.0, 0.0, 0.0], "attitude": [0.0, 0.0, 0.0], "link_ok": True}
+    east = {"velocity": [0.0, 1.0, 0.0], "attitude": [0.0, 0.0, math.pi / 2], "link_ok": True}
+    assert vip_speed_of({"track": {"status": "tracking", "rate": 0.2, "ground_speed": 1.1}, "telemetry": north}) == 1.1
+    assert vip_speed_of({"track": {"status": "tracking", "rate": 0.2}, "telemetry": north}) == pytest.approx(1.2)
+    assert vip_speed_of({"track": {"status": "tracking", "rate": 0.2}, "telemetry": east}) == pytest.approx(1.2)
+    assert vip_speed_of({"track": {"status": "coasting", "rate": 0.2}, "telemetry": north}) is None
+    assert vip_speed_of({"track": {"status": "tracking", "rate": 0.2}, "telemetry": north}, following=False) is None
+    assert vip_speed_of({"track": {"status": "tracking", "rate": 0.2}, "telemetry": {**north, "link_ok": False}}) is None
+    assert vip_speed_of({"track": None, "telemetry": None}) is None

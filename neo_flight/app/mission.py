@@ -32,7 +32,7 @@ from safety.supervisor import Supervisor
 from safety.zone_reference import vest_reference_reliable
 from safety.zones import HazardZones
 
-__all__ = ["FollowMission", "StepResult", "MissionSummary"]
+__all__ = ["FollowMission", "StepResult", "MissionSummary", "zone_walk_speed"]
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +96,8 @@ class FollowMission:
         self.camera = camera
         self.clock = clock or MonotonicClock()
         self.recorder = recorder
+        #: The VIP's walk the zones were given this step (`zone_walk_speed`), logged for replay.
+        self._zone_walk: float | None = None
         self.cue_sinks = list(cue_sinks)
         self.stop_input = stop_input
         self.lockstep = lockstep
@@ -174,7 +176,10 @@ class FollowMission:
         telemetry = self._telemetry(errs)
         own_speed(self.filter, telemetry)  # the drone's own motion is a known input of the VIP filter
         track = self._filter(command_t, scene, errs)
-        hazards, zone_update = self._zones(t, scene, track, errs)
+        # the zones run before the supervisor decides: the state this step starts in is the one flown since the
+        # last frame
+        self._zone_walk = zone_walk_speed(track, telemetry, following=self.state == "follow")
+        hazards, zone_update = self._zones(t, scene, self._zone_walk, errs)
         stop = self._stop_requested or self._poll_stop()
         decision = self.supervisor.update(
             t,
@@ -248,17 +253,17 @@ class FollowMission:
             self._home = tuple(tel.position)  # type: ignore[assignment]
         return tel
 
-    def _zones(self, t: float, scene: SceneEstimate | None, track: VipTrack | None, errs: list[str]):
+    def _zones(self, t: float, scene: SceneEstimate | None, walk_mps: float | None, errs: list[str]):
         if scene is None:
             return list(self.zones.current()) if hasattr(self.zones, "current") else [], None
         method = self.config.safety.zones.method
         obstacles = fuse_per_detection(scene.obstacles, method)  # Neo/Geometric/ground fusion (issue 14)
         try:
             # the zones pick the VIP reference among all the VIP's estimates (safety.zone_reference), and move
-            # their tracks by the VIP's walk between captures (the filter's ground speed)
+            # their tracks by the VIP's walk between captures (`zone_walk_speed`)
             update = self.zones.update(t, scene.vip_estimates, obstacles, vip_reliable=vest_reference_reliable(
                 getattr(scene, "heights_may_read_far", None), getattr(scene, "reference_reliable", True)),
-                capture_t=scene.t, vip_speed_mps=track.ground_speed if track is not None else None)
+                capture_t=scene.t, vip_speed_mps=walk_mps)
         except Exception as exc:
             errs.append(self._count("zones", exc))
             return [], None
@@ -409,6 +414,7 @@ class FollowMission:
             rec["neo_coefficients"] = scene.neo_coefficients
             rec["reference_reliable"] = scene.reference_reliable
             rec["heights_may_read_far"] = getattr(scene, "heights_may_read_far", None)
+            rec["vip_walk_mps"] = self._zone_walk  # what the zones moved their tracks by
         if self.truth_hook is not None and frame is not None:
             rec["truth"] = self.truth_hook(frame)
         if self.frame_saver is not None and frame is not None and frame.image is not None:
@@ -465,6 +471,19 @@ class FollowMission:
             for tr in getattr(self.supervisor, "transitions", [])
         ]
         return MissionSummary(self.frames, self.state, trans, dict(self.errors), self.cues_sent, self.commands_sent)
+
+
+def zone_walk_speed(track: VipTrack | None, telemetry: Telemetry | None, following: bool = True) -> float | None:
+    """The VIP's ground speed the hazard zones move their tracks by (safety/zones.py): the filter's
+    `ground_speed` while following and tracking the VIP on live telemetry, else None (not known).
+    Why each condition: coasting, the speed is the filter's guess; without telemetry the drone's own speed is
+    held from the last sample while the autopilot may have stopped, so the VIP's speed formed from it errs by
+    the drone's; in the take-off the climb moves every distance reading and the speed of a VIP standing still
+    swings by +-0.9 m/s (`link_loss` seed 11: "bicycle ahead right, five metres" for one 6.3 m away)."""
+    if not following or track is None or track.status != "tracking" or telemetry is None or not telemetry.link_ok:
+        return None
+    u = track.ground_speed
+    return float(u) if isinstance(u, (int, float)) and math.isfinite(u) else None
 
 
 def _pick(estimates: Sequence[ObjectEstimate], method: str) -> ObjectEstimate | None:
