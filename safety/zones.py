@@ -19,10 +19,12 @@ The VIP's own walk: obstacles are measured relative to the VIP, who walks on bet
 VIP's ground speed u (`VipTrack.ground_speed`, the VIP filter's own state) and each frame's capture time, a
 track's smoothed position moves u * (time since its last observation) nearer along the heading before the new
 frame is folded in (a static world seen from a walking VIP), so the smoothing does not lag the VIP's walk.
-Replayed over 130 realistic flights of 2026-12-24 (issue 14): imminent episodes cued in time 0.95 -> 0.975
-(`obstacles`), 25 -> 28 of 30 (a walk past a bystander, a bicycle and a scooter close to the path), wrong cues
-0.1-0.4 a minute more. Positions are not predicted on to the decision time across the perception delay: the
-fused ranges then read two-wheelers and cars 0.16-0.19 m near (median), and wrong cues trebled.
+An object that walks with the VIP reads that lag nearer instead (0.15 m at 1.2 m/s and 15 Hz), the safe side.
+Flown over 150 realistic flights of 2026-12-24 (issue 14; seven scenarios and a walk past a bystander, a
+bicycle and a scooter close to the path, seeds 0-19): imminent episodes cued in time 0.95 -> 0.975 and
+0.95 -> 1.00 (`obstacles`), 25 -> 28 of 30 (the walk), `parked_cars` 0.95 -> 1.00; wrong cues at most 0.8 a
+minute. Positions are not predicted on to the decision time across the perception delay: the fused ranges
+then read two-wheelers and cars 0.16-0.19 m near (median), and wrong cues trebled.
 
 VIP unseen: the last VIP position is kept for `vip_hold_s`; after that there is no
 reference to measure from, every hazard is cleared and no hazards are reported

@@ -103,12 +103,12 @@ def test_realistic_grid_keeps_the_safety_rules(grid_rows, scenario):
 
 
 #: Issue 14 (open): the scenarios that still miss a target under the realistic profile (README table, 2026-12-24).
-#: Strict xfails, so the day one meets them this test says so; `obstacles` and (fifth session) `second_vest`
+#: Strict xfails, so the day one meets them this test says so; `obstacles`, (fifth session) `second_vest` and
+#: (eighth session, the zones' tracks moving with the VIP's walk: strict precision 0.87 -> 0.90) `adversarial`
 #: meet every target and are asserted.
-_MEETS = ("obstacles", "second_vest")
+_MEETS = ("obstacles", "second_vest", "adversarial")
 _MISSING = pytest.mark.xfail(strict=True, reason="issue 14 is open: under the realistic profile the stack misses the "
-                                                 "band here (default, turns: issue 13's envelope) or the strict "
-                                                 "precision (adversarial) (README table)")
+                                                 "band here (default, turns: issue 13's envelope) (README table)")
 
 
 @pytest.mark.long
