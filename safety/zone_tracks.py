@@ -9,7 +9,7 @@ position lies within the match radius; overlapping boxes are preferred.
 
 Smoothing: the relative position (lateral, ahead) is smoothed exponentially with gain `ALPHA`
 (~3 frames' memory at 30 fps); a single range outlier is held back (`ZoneTrack.smooth`). Between two
-observations the smoothed position first moves back by the VIP's own walk (`advance_m`, the static-world
+observations the smoothed position first moves nearer by the VIP's own walk (`advance_m`, the static-world
 model: what the VIP walks towards comes nearer at the VIP's speed), so the memory adds no lag to it.
 Tried and dropped: an alpha-beta filter predicting the position from the capture time to the
 decision time (perception is 0.2-0.3 s late). Replayed over 15 realistic flights its rate
@@ -94,7 +94,7 @@ class ZoneTrack:
         """Fold in one measurement of the relative position; the smoothed (lateral, ahead, distance).
 
         `advance_m`: how far the VIP walked along the heading since the last observation; the smoothed position
-        moves back by it first (a static object is that much nearer), so smoothing adds no lag to the VIP's walk.
+        moves nearer by it first (a static object is that much nearer), so smoothing adds no lag to the walk.
 
         A measurement further from the smoothed position than `OUTLIER_FRAC` of the object's range
         (and at least `OUTLIER_MIN_M`) is held back: one such frame is a range outlier (the track

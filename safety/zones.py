@@ -24,7 +24,7 @@ Flown over 150 realistic flights of 2026-12-24 (issue 14; seven scenarios and a 
 bicycle and a scooter close to the path, seeds 0-19): imminent episodes cued in time 0.95 -> 0.975 and
 0.95 -> 1.00 (`obstacles`), 25 -> 28 of 30 (the walk), `parked_cars` 0.95 -> 1.00; wrong cues at most 0.8 a
 minute. Positions are not predicted on to the decision time across the perception delay: the fused ranges
-then read two-wheelers and cars 0.16-0.19 m near (median), and wrong cues trebled.
+then read two-wheelers and cars 0.16-0.19 m near (median), and wrong cues were 2-5 times as many.
 
 VIP unseen: the last VIP position is kept for `vip_hold_s`; after that there is no
 reference to measure from, every hazard is cleared and no hazards are reported

@@ -9,8 +9,8 @@ fixed; `python -m sim_sitl.cue_replay RUN_DIR ...` prints each run's strict figu
 
 The records must carry what the zones use: each estimate's `det_score`, `span_x` (with
 `span_at_edge_depth`), `truncated` and `side_cut` (logs older than `side_cut` replay every box as whole)
-(`neo_flight/app/mission.py` logs them since issue 14), and the frame's `capture_t` and the track's
-`vip_walk_mps` (the VIP's walk the zones move their tracks by; `vip_speed_of`).
+(`neo_flight/app/mission.py` logs them since issue 14), and each frame's `capture_t` and `vip_walk_mps`
+(the VIP's walk the zones move their tracks by; `vip_speed_of`).
 """
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def estimates_of(items: Iterable[Mapping[str, Any]]) -> list[ObjectEstimate]:
 
 def vip_speed_of(r: Mapping[str, Any], following: bool = True) -> float | None:
     """The VIP's ground speed the mission gave the zones in a frame record (`vip_walk_mps`). Logs older than
-    that key are read by `neo_flight.app.mission.zone_walk_speed`'s rule (`following`: the state the frame
+    that key are read by `neo_flight.app.zone_walk.zone_walk_speed`'s rule (`following`: the state the frame
     started in, the previous record's): none unless following and tracking on live telemetry; then the track's
     `ground_speed`, or before that field its `rate` plus the drone's forward speed from the logged telemetry
     (NED velocity and yaw), which is how the filter forms it."""

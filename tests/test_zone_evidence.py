@@ -314,7 +314,7 @@ def test_the_vips_walk_replays_as_the_mission_gave_it_to_the_zones():
     tracks the VIP on live telemetry (`zone_walk_speed`); a replay reads the speed the mission logged, and for older logs applies
     the same rule to the logged track, forming the speed as the filter does before `ground_speed` was logged:
     the relative rate plus the drone's forward speed (NED velocity turned by the yaw)."""
-    from neo_flight.app.mission import zone_walk_speed
+    from neo_flight.app.zone_walk import zone_walk_speed
     from neo_flight.types import Telemetry, VipTrack
     from sim_sitl.cue_replay import vip_speed_of
 

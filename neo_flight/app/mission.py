@@ -18,6 +18,7 @@ from controllers.follow import FollowController
 from controllers.kalman import VipFilter
 from controllers.own_motion import own_speed
 from drivers.link import FlightLink
+from neo_flight.app.zone_walk import zone_walk_speed
 from neo_flight.config import FlightConfig
 from neo_flight.estimation.fusion import fuse_per_detection
 from neo_flight.errors import LinkError, NeoFlightError
@@ -32,7 +33,7 @@ from safety.supervisor import Supervisor
 from safety.zone_reference import vest_reference_reliable
 from safety.zones import HazardZones
 
-__all__ = ["FollowMission", "StepResult", "MissionSummary", "zone_walk_speed"]
+__all__ = ["FollowMission", "StepResult", "MissionSummary"]
 
 log = logging.getLogger(__name__)
 
@@ -471,26 +472,6 @@ class FollowMission:
             for tr in getattr(self.supervisor, "transitions", [])
         ]
         return MissionSummary(self.frames, self.state, trans, dict(self.errors), self.cues_sent, self.commands_sent)
-
-
-def zone_walk_speed(track: VipTrack | None, telemetry: Telemetry | None, following: bool = True) -> float | None:
-    """The VIP's ground speed the hazard zones move their tracks by (safety/zones.py): the filter's
-    `ground_speed` while following and tracking the VIP on live telemetry, else None (not known).
-    Why each condition: coasting, the speed is the filter's guess; without telemetry the drone's own speed is
-    held from the last sample while the autopilot may have stopped, so the VIP's speed formed from it errs by
-    the drone's; in the take-off the climb moves every distance reading and the speed of a VIP standing still
-    swings by +-0.9 m/s (`link_loss` seed 11: "bicycle ahead right, five metres" for one 6.3 m away)."""
-    if not following or track is None or track.status != "tracking" or telemetry is None or not telemetry.link_ok:
-        return None
-    u = track.ground_speed
-    return float(u) if isinstance(u, (int, float)) and math.isfinite(u) else None
-
-
-def _pick(estimates: Sequence[ObjectEstimate], method: str) -> ObjectEstimate | None:
-    for e in estimates:
-        if e.method == method:
-            return e
-    return estimates[0] if estimates else None
 
 
 def _est(e: ObjectEstimate) -> dict:
