@@ -17,10 +17,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Iterable, Mapping, Sequence
 
+from controllers.own_motion import forward_speed
 from neo_flight.config import FlightConfig
 from neo_flight.estimation.fusion import fuse_per_detection
 from neo_flight.types import Box, Detection, ObjectEstimate
@@ -71,10 +72,12 @@ def vip_speed_of(r: Mapping[str, Any], following: bool = True) -> float | None:
         return None
     if "ground_speed" in track:
         return track["ground_speed"]
+    att = tel.get("attitude")
+    own = forward_speed(SimpleNamespace(velocity=tel.get("velocity"),
+                                        yaw=att[2] if isinstance(att, (list, tuple)) and len(att) == 3 else None))
     try:
-        vn, ve, yaw = float(tel["velocity"][0]), float(tel["velocity"][1]), float(tel["attitude"][2])
-        return float(track["rate"]) + vn * math.cos(yaw) + ve * math.sin(yaw)
-    except (KeyError, TypeError, ValueError, IndexError):
+        return None if own is None else float(track["rate"]) + own
+    except (KeyError, TypeError, ValueError):
         return None
 
 
